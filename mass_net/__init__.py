@@ -1,0 +1,26 @@
+"""mass_net: CORDIS-ANIMA physical models (punctual masses and interaction links) in JAX."""
+
+from mass_net import integrate, laws, network, parallel, stability
+from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet
+from mass_net.network import LAWS, Network, NetworkBuilder, Params, Topology
+from mass_net.stability import StabilityReport
+
+__all__ = [
+    "LAWS",
+    "Network",
+    "NetworkBuilder",
+    "Params",
+    "StabilityReport",
+    "State",
+    "Topology",
+    "Trajectory",
+    "Verlet",
+    "batch_rollout",
+    "integrate",
+    "laws",
+    "network",
+    "parallel",
+    "rollout",
+    "stability",
+    "verlet",
+]

@@ -1,0 +1,504 @@
+"""The CORDIS-ANIMA explicit two-step integrator and batched rollouts.
+
+    x_(n+1) = 2 x_n - x_(n-1) + dt^2 F_n / m        (fixed masses: x_(n+1) = x_n)
+
+with the backward-difference velocity ``v_n = (x_n - x_(n-1)) / dt`` used by
+every velocity-dependent law, so the scheme stays explicit. ``F_n`` is the sum
+of the link forces, gravity ``m g``, medium drag ``-c v``, the external forces
+of the step and any force hook (contacts found at run time, targets).
+
+Builders close over the static topology and return pure functions::
+
+    sim = integrate.verlet(net.topology, dt=1e-3, gravity=(0, 0, -9.81))
+    state = sim.init(net.positions)
+    final, traj = integrate.rollout(sim, state, net.params, steps=1000, every=10)
+
+Public arrays use the ``(n_masses, dim)`` layout (a leading batch axis for
+batched calls); the kernel keeps positions component-first with the batch axis
+innermost, ``(dim, n_masses, *batch)``, which is what force hooks receive.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from mass_net import network as network_lib
+from mass_net import parallel, stability
+from mass_net._dataclass import pytree_dataclass
+
+__all__ = [
+    "State",
+    "Trajectory",
+    "Verlet",
+    "batch_rollout",
+    "kinetic_energy",
+    "momentum",
+    "rollout",
+    "verlet",
+]
+
+
+@pytree_dataclass
+class State:
+    """The two-step state of one world (or a batch, with a leading axis).
+
+    Attributes:
+      position: ``(n_masses, dim)`` x_n (m).
+      previous_position: ``(n_masses, dim)`` x_(n-1) (m).
+      step: int32, steps taken.
+      first_bad_step: int32, first step whose positions were not finite or
+        beyond the position limit, ``-1`` while none.
+    """
+
+    position: jnp.ndarray
+    previous_position: jnp.ndarray
+    step: jnp.ndarray
+    first_bad_step: jnp.ndarray
+
+    @property
+    def diverged(self):
+        """bool (per rollout): a NaN, an Inf or an overflow appeared."""
+        return self.first_bad_step >= 0
+
+
+@pytree_dataclass
+class Trajectory:
+    """Positions recorded every ``every`` steps.
+
+    Attributes:
+      position: ``(n_records, n_masses, dim)`` m (batch axis first when batched).
+      velocity: same shape, backward-difference velocity (m/s).
+      step: ``(n_records,)`` the step index of each record.
+    """
+
+    position: jnp.ndarray
+    velocity: jnp.ndarray
+    step: jnp.ndarray
+
+
+def _to_kernel(x):
+    """``(*batch, n, dim)`` -> ``(dim, n, *batch)``."""
+    nb = x.ndim - 2
+    return jnp.transpose(x, (nb + 1, nb) + tuple(range(nb)))
+
+
+def _from_kernel(x):
+    """``(dim, n, *batch)`` -> ``(*batch, n, dim)``."""
+    nb = x.ndim - 2
+    return jnp.transpose(x, tuple(range(2, 2 + nb)) + (1, 0))
+
+
+def _kernel_leaf(leaf, batched, nb):
+    """Move a leading batch axis last, or append singleton batch axes."""
+    leaf = jnp.asarray(leaf)
+    if batched:
+        return jnp.moveaxis(leaf, 0, -1)
+    return leaf.reshape(leaf.shape + (1,) * nb)
+
+
+def _kernel_params(params, axis, nb):
+    """Params in the kernel layout; ``axis`` is ``None`` / ``0`` or a matching pytree."""
+    if axis is None or isinstance(axis, int):
+        return jax.tree_util.tree_map(lambda leaf: _kernel_leaf(leaf, axis == 0 and nb > 0, nb), params)
+    return jax.tree_util.tree_map(
+        lambda leaf, a: _kernel_leaf(leaf, a == 0 and nb > 0, nb),
+        params,
+        axis,
+        is_leaf=lambda t: t is None,
+    )
+
+
+class Verlet:
+    """The explicit integrator of one topology. Build with :func:`verlet`.
+
+    Instances are static configuration: rollouts are compiled once per
+    instance, steps count and recording interval.
+
+    Attributes:
+      topology: the network's static structure.
+      dt: time step (s).
+      gravity: ``(dim,)`` m/s^2.
+      drag: medium drag coefficient ``c`` (N*s/m per mass), force ``-c v``.
+      accumulate: ``"scatter"`` or ``"gather"``, how link forces reach masses.
+      force_hook: ``hook(x, v, params, step) -> (dim, n, *batch)`` extra force
+        in the kernel layout, or ``None``.
+      position_limit: ``|x|`` beyond which a rollout counts as diverged (m).
+      unroll: steps per iteration of the compiled loop (``lax.scan``'s
+        ``unroll``): fewer loop iterations for small worlds, longer compiles.
+      remat_step: a gradient saves only each step's carry and recomputes its
+        forces (cheaper for batches, where per-link residuals are large);
+        ``"auto"``: when a step's per-link block exceeds 16k values.
+    """
+
+    def __init__(
+        self,
+        topology,
+        dt,
+        *,
+        gravity=None,
+        drag=0.0,
+        accumulate="scatter",
+        force_hook: Callable | None = None,
+        extra_stiffness=None,
+        extra_damping=None,
+        position_limit=1e6,
+        unroll=1,
+        remat_step="auto",
+    ):
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be positive and finite, got {dt!r}")
+        if accumulate not in ("scatter", "gather"):
+            raise ValueError(f"accumulate must be 'scatter' or 'gather', got {accumulate!r}")
+        if drag < 0:
+            raise ValueError(f"drag must be non-negative, got {drag!r}")
+        g = np.zeros(topology.dim) if gravity is None else np.asarray(gravity, np.float64)
+        if g.shape != (topology.dim,):
+            raise ValueError(f"gravity must have shape ({topology.dim},), got {g.shape}")
+        self.topology = topology
+        self.dt = float(dt)
+        self.gravity = g
+        self.drag = float(drag)
+        self.accumulate = accumulate
+        self.force_hook = force_hook
+        self.extra_stiffness = extra_stiffness
+        self.extra_damping = extra_damping
+        self.position_limit = float(position_limit)
+        if int(unroll) < 1:
+            raise ValueError(f"unroll must be a positive integer, got {unroll!r}")
+        self.unroll = int(unroll)
+        if remat_step not in ("auto", True, False):
+            raise ValueError(f"remat_step must be 'auto', True or False, got {remat_step!r}")
+        self.remat_step = remat_step
+        self._links = network_lib.LinkKernel(topology, method=accumulate)
+
+    def remat_for(self, x) -> bool:
+        """Whether a gradient recomputes each step's forces, for kernel positions ``x``."""
+        if self.remat_step != "auto":
+            return bool(self.remat_step)
+        batch = math.prod(x.shape[2:])
+        return x.shape[0] * max(self.topology.n_links, 1) * batch > 16_384
+
+    # -- checks -------------------------------------------------------------
+    def check(self, params) -> stability.StabilityReport:
+        """Raise ``ValueError`` if ``dt`` is unstable for ``params``; else the report."""
+        return stability.check(
+            self.topology,
+            params,
+            self.dt,
+            extra_stiffness=self.extra_stiffness,
+            extra_damping=self.extra_damping,
+        )
+
+    # -- public single-world API ---------------------------------------------
+    def init(self, positions, velocities=None) -> State:
+        """State at rest (or moving at ``velocities``, m/s) at ``positions`` (m).
+
+        ``x_(-1) = x_0 - dt v_0``; a leading batch axis is kept.
+        """
+        x = jnp.asarray(positions)
+        v = jnp.zeros_like(x) if velocities is None else jnp.asarray(velocities, x.dtype)
+        fixed = jnp.asarray(self.topology.fixed)[:, None]
+        v = jnp.where(fixed, 0.0, v)
+        batch = x.shape[:-2]
+        return State(
+            position=x,
+            previous_position=x - self.dt * v,
+            step=jnp.zeros(batch, jnp.int32),
+            first_bad_step=-jnp.ones(batch, jnp.int32),
+        )
+
+    def velocity(self, state: State):
+        """Backward-difference velocity ``(x_n - x_(n-1)) / dt`` (m/s)."""
+        return (state.position - state.previous_position) / self.dt
+
+    def step(self, state: State, params, external_force=None) -> State:
+        """One step of one world; ``external_force``: ``(n_masses, dim)`` N."""
+        carry = (_to_kernel(state.position), _to_kernel(state.previous_position), state.step, state.first_bad_step)
+        pk = _kernel_params(params, None, 0)
+        ext = None if external_force is None else _to_kernel(jnp.asarray(external_force))
+        x, xp, n, bad = self.kernel_step(carry, pk, ext)
+        return State(_from_kernel(x), _from_kernel(xp), n, bad)
+
+    def total_force(self, params_k, x, v, step, external=None):
+        """Total force ``(dim, n, *batch)`` (N) on every mass, in the kernel layout.
+
+        Links, gravity ``m g``, drag ``-c v``, the force hook and ``external``.
+        """
+        nb = x.ndim - 2
+        total = self.link_force(params_k, x, v)
+        g = jnp.asarray(self.gravity, x.dtype).reshape((-1, 1) + (1,) * nb)
+        total = total + params_k.mass[None] * g
+        if self.drag:
+            total = total - self.drag * v
+        if self.force_hook is not None:
+            total = total + self.force_hook(x, v, params_k, step)
+        if external is not None:
+            total = total + external
+        return total
+
+    def link_force(self, params_k, x, v):
+        """Sum of the link forces on every mass, kernel layout (N)."""
+        return self._links(params_k.links, x, v)
+
+    # -- kernel ---------------------------------------------------------------
+    def kernel_step(self, carry, params_k, external):
+        """One step in the kernel layout.
+
+        Args:
+          carry: ``(x, x_prev, step, first_bad_step)`` with positions
+            ``(dim, n, *batch)`` and per-rollout ``step``/``first_bad_step``.
+          params_k: :class:`~mass_net.network.Params` in the kernel layout.
+          external: ``None`` or a force broadcastable to ``(dim, n, *batch)`` (N).
+        """
+        x, xp, n, bad = carry
+        dt = self.dt
+        nb = x.ndim - 2
+        total = self.total_force(params_k, x, (x - xp) / dt, n, external)
+        mass = params_k.mass
+        fixed = jnp.asarray(self.topology.fixed).reshape((1, -1) + (1,) * nb)
+        x_new = jnp.where(fixed, x, 2.0 * x - xp + (dt * dt) * total / mass[None])
+        finite = jnp.all(jnp.isfinite(x_new) & (jnp.abs(x_new) <= self.position_limit), axis=(0, 1))
+        step_now = n + 1
+        bad = jnp.where((bad < 0) & ~finite, step_now, bad)
+        return x_new, x, step_now, bad
+
+
+def verlet(topology, dt, **kwargs) -> Verlet:
+    """Build the explicit integrator of ``topology`` at time step ``dt`` (s).
+
+    Keyword arguments are those of :class:`Verlet`.
+    """
+    return Verlet(topology, dt, **kwargs)
+
+
+def _advance(integ, carry, params_k, external, n, checkpoint, start):
+    """``n`` steps; with ``checkpoint`` the residuals of a gradient grow like sqrt(n).
+
+    A per-step ``external`` force is indexed by the step count since ``start``.
+    """
+    if n == 0:
+        return carry
+
+    def one(c, _):
+        ext = external
+        if external is not None and external.ndim == c[0].ndim + 1:
+            ext = lax.dynamic_index_in_dim(external, jnp.max(c[2]) - start, axis=0, keepdims=False)
+        return integ.kernel_step(c, params_k, ext), None
+
+    if integ.remat_for(carry[0]):
+        # A gradient keeps only the carry of each step and recomputes the link
+        # forces: per-link residuals of a batch would otherwise dominate memory
+        # traffic (measured at batch 256: gradient 7x the forward with it, 12x without).
+        one = jax.checkpoint(one, policy=jax.checkpoint_policies.nothing_saveable)
+
+    if not checkpoint or n < 4:
+        return lax.scan(one, carry, None, length=n, unroll=min(integ.unroll, n))[0]
+    chunk = max(1, int(round(math.sqrt(n))))
+    q, r = divmod(n, chunk)
+
+    @jax.checkpoint
+    def run_chunk(c):
+        return lax.scan(one, c, None, length=chunk, unroll=min(integ.unroll, chunk))[0]
+
+    carry = lax.scan(lambda c, _: (run_chunk(c), None), carry, None, length=q)[0]
+    if r:
+        carry = lax.scan(one, carry, None, length=r, unroll=min(integ.unroll, r))[0]
+    return carry
+
+
+def _kernel_rollout(integ, carry, params_k, external, steps, every, checkpoint):
+    """Records every ``every`` steps; returns the final carry and ``(x, v, step)`` records."""
+    n_records = steps // every
+    rest = steps - n_records * every
+    start = jnp.max(carry[2])
+
+    def record_body(c, _):
+        c = _advance(integ, c, params_k, external, every, checkpoint, start)
+        x, xp, n, _bad = c
+        return c, (x, (x - xp) / integ.dt, jnp.max(n))
+
+    if checkpoint:
+        record_body = jax.checkpoint(record_body)
+    carry, (xs, vs, ns) = lax.scan(record_body, carry, None, length=n_records)
+    carry = _advance(integ, carry, params_k, external, rest, checkpoint, start)
+    return carry, xs, vs, ns
+
+
+def _carry_from_state(state):
+    return (_to_kernel(state.position), _to_kernel(state.previous_position), state.step, state.first_bad_step)
+
+
+def _state_from_carry(carry):
+    x, xp, n, bad = carry
+    return State(_from_kernel(x), _from_kernel(xp), n, bad)
+
+
+def _external_kernel(external, batched, nb):
+    """External force to the kernel layout: ``([steps,] dim, n, *batch)``."""
+    if external is None:
+        return None
+    e = jnp.asarray(external)
+    if batched:
+        e = jnp.moveaxis(e, 0, -1)  # (..., n, dim, B)
+        lead = e.ndim - 3
+        return jnp.transpose(e, tuple(range(lead)) + (lead + 1, lead, lead + 2))
+    lead = e.ndim - 2
+    e = jnp.transpose(e, tuple(range(lead)) + (lead + 1, lead))
+    return e.reshape(e.shape + (1,) * nb)
+
+
+def _rollout_single_impl(integ, state, params, external, steps, every, checkpoint):
+    pk = _kernel_params(params, None, 0)
+    ext = _external_kernel(external, False, 0)
+    carry, xs, vs, ns = _kernel_rollout(integ, _carry_from_state(state), pk, ext, steps, every, checkpoint)
+    traj = Trajectory(jnp.swapaxes(xs, 1, 2), jnp.swapaxes(vs, 1, 2), ns)
+    return _state_from_carry(carry), traj
+
+
+_rollout_single = jax.jit(_rollout_single_impl, static_argnames=("integ", "steps", "every", "checkpoint"))
+
+
+@partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis"))
+def _rollout_batch_inner(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis):
+    pk = _kernel_params(params, params_axis, 1)
+    ext = _external_kernel(external, external_axis == 0, 1)
+    carry, xs, vs, ns = _kernel_rollout(integ, _carry_from_state(state), pk, ext, steps, every, checkpoint)
+    # records: (R, dim, n, B) -> (B, R, n, dim)
+    to_public = lambda a: jnp.transpose(a, (3, 0, 2, 1))  # noqa: E731
+    return _state_from_carry(carry), Trajectory(to_public(xs), to_public(vs), ns)
+
+
+@partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis"))
+def _rollout_vmap(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis):
+    def one(s, p, e):
+        return _rollout_single_impl(integ, s, p, e, steps, every, checkpoint)
+
+    final, traj = jax.vmap(one, in_axes=(0, params_axis, external_axis))(state, params, external)
+    return final, traj.replace(step=traj.step[0])
+
+
+def _check_steps(steps, every):
+    steps = int(steps)
+    if steps < 0:
+        raise ValueError(f"steps must be non-negative, got {steps}")
+    every = steps if every is None else int(every)
+    if every <= 0:
+        every = max(steps, 1)
+    return steps, every
+
+
+def rollout(
+    integ: Verlet,
+    state: State,
+    params,
+    steps: int,
+    *,
+    every=None,
+    external=None,
+    checkpoint=False,
+    check_stability=True,
+):
+    """Run ``steps`` steps of one world.
+
+    Args:
+      integ: the integrator (:func:`verlet`).
+      state: initial :class:`State`.
+      params: :class:`~mass_net.network.Params`.
+      steps: number of steps (static).
+      every: record one frame every ``every`` steps (static; default: only the
+        last). ``steps // every`` frames are kept, so memory does not grow with
+        ``steps`` when ``every`` is large.
+      external: external force (N), ``(n_masses, dim)`` constant or
+        ``(steps, n_masses, dim)`` per step.
+      checkpoint: rematerialise chunks of about sqrt(steps) steps so the memory
+        of a gradient grows like sqrt(steps) (plus the recorded frames).
+      check_stability: run the time-step check first (skip it only to watch an
+        unstable world diverge).
+
+    Returns:
+      ``(final_state, trajectory)``; ``final_state.first_bad_step`` is the first
+      step at which a NaN/Inf (or a position beyond the limit) appeared.
+
+    The time step is checked for stability first whenever ``params`` are
+    concrete (outside ``jit``/``grad``); an unstable ``dt`` raises ``ValueError``.
+    """
+    steps, every = _check_steps(steps, every)
+    if check_stability and stability._concrete(params):
+        integ.check(params)
+    return _rollout_single(integ, state, params, external, steps, every, checkpoint)
+
+
+def batch_rollout(
+    integ: Verlet,
+    state: State,
+    params,
+    steps: int,
+    *,
+    every=None,
+    external=None,
+    checkpoint=False,
+    params_axis=None,
+    external_axis=None,
+    layout="batch_inner",
+    shard=True,
+    check_stability=True,
+):
+    """Run a batch of worlds that share one topology, as one program.
+
+    Args:
+      state: :class:`State` with a leading batch axis.
+      params_axis: ``None`` (shared parameters) or ``0`` (a leading batch axis on
+        every leaf), as ``jax.vmap``'s ``in_axes``.
+      external: external force, shared or (with ``external_axis=0``) per rollout.
+      shard: split the batch axis over all of ``jax.devices()`` when it divides
+        evenly (see :mod:`mass_net.parallel`; on a CPU one device is one core).
+      layout: ``"batch_inner"`` keeps the batch axis innermost in the kernel
+        (positions ``(dim, n, batch)``); ``"vmap"`` maps the single-world
+        kernel over axis 0. Both give the same numbers; ``benchmarks/bench_step.py``
+        measures which is faster.
+
+    Returns:
+      ``(final_state, trajectory)`` with the batch axis first.
+    """
+    steps, every = _check_steps(steps, every)
+    if params_axis not in (None, 0) or external_axis not in (None, 0):
+        raise ValueError("params_axis and external_axis must be None or 0")
+    if check_stability and stability._concrete(params):
+        integ.check(params)
+    if layout == "batch_inner":
+        fn = _rollout_batch_inner
+    elif layout == "vmap":
+        fn = _rollout_vmap
+    else:
+        raise ValueError(f"layout must be 'batch_inner' or 'vmap', got {layout!r}")
+    if shard:
+        batch = state.position.shape[0]
+        state = parallel.shard_batch(state, batch)
+        if params_axis == 0:
+            params = parallel.shard_batch(params, batch)
+        if external_axis == 0:
+            external = parallel.shard_batch(external, batch)
+    return fn(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis)
+
+
+def kinetic_energy(params, velocity, fixed=None):
+    """``sum 1/2 m |v|^2`` (J) of free masses; ``velocity``: ``(n, dim)``."""
+    e = 0.5 * params.mass * jnp.sum(velocity**2, axis=-1)
+    if fixed is not None:
+        e = jnp.where(jnp.asarray(fixed), 0.0, e)
+    return jnp.sum(e, axis=-1)
+
+
+def momentum(params, velocity, fixed=None):
+    """Total momentum ``sum m v`` (kg*m/s) of free masses; ``velocity``: ``(..., n, dim)``."""
+    m = params.mass
+    if fixed is not None:
+        m = jnp.where(jnp.asarray(fixed), 0.0, m)
+    return jnp.sum(m[..., None] * velocity, axis=-2)

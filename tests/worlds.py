@@ -1,0 +1,52 @@
+"""Small worlds shared by the tests."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from mass_net import NetworkBuilder
+
+
+def mixed_world(dtype=jnp.float64, smooth=True, seed=0):
+    """A 3-D network that uses every law: a sprung frame, a point-mass wheel
+    rolling on a fixed ground ball, ball contacts, a damper and a target."""
+    rng = np.random.default_rng(seed)
+    b = NetworkBuilder(3, dtype=dtype)
+    ground = b.add_masses([0.0, 0.0, -50.0], fixed=True, radius=50.0)
+    target = b.add_masses([3.0, 1.0, 0.5], fixed=True)
+    frame = b.add_masses(
+        [[0.0, 0.0, 0.4], [0.5, 0.0, 0.4], [0.5, 0.4, 0.4], [0.0, 0.4, 0.4], [0.25, 0.2, 0.7]],
+        mass=rng.uniform(1.0, 2.0, 5),
+        radius=0.1,
+    )
+    wheel = b.add_masses([0.25, -0.2, 0.12], mass=0.8, radius=0.12)
+    pairs = [(int(frame[i]), int(frame[j])) for i in range(5) for j in range(i + 1, 5)]
+    pairs += [(int(frame[0]), int(wheel[0])), (int(frame[1]), int(wheel[0]))]
+    b.add_links("frame", "spring_damper", np.array(pairs), stiffness=2e3, damping=5.0)
+    b.add_links("axle_damper", "damper", [frame[0]], [frame[2]], damping=1.0)
+    b.add_links(
+        "wheel",
+        "rolling",
+        np.array([[ground[0], wheel[0], frame[0], frame[1]]]),
+        stiffness=2e3,
+        damping=40.0,
+        smooth=smooth,
+        smoothing=2e-3,
+        slip_velocity=0.05,
+    )
+    b.add_links(
+        "feet",
+        "contact",
+        np.array([[ground[0], f] for f in frame[:4]]),
+        stiffness=2e3,
+        damping=40.0,
+        friction=0.6,
+        slip_velocity=0.05,
+        smooth=smooth,
+        smoothing=2e-3,
+    )
+    b.add_links(
+        "pull", "attraction", [frame[4]], [target[0]], stiffness=30.0, max_force=20.0, damping=2.0, smooth=smooth
+    )
+    return b.build()
