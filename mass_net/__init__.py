@@ -1,6 +1,6 @@
 """mass_net: CORDIS-ANIMA physical models (punctual masses and interaction links) in JAX."""
 
-from mass_net import integrate, laws, network, parallel, stability
+from mass_net import contacts, integrate, laws, network, parallel, stability, terrain, vehicles
 from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet
 from mass_net.network import LAWS, Network, NetworkBuilder, Params, Topology
 from mass_net.stability import StabilityReport
@@ -16,11 +16,14 @@ __all__ = [
     "Trajectory",
     "Verlet",
     "batch_rollout",
+    "contacts",
     "integrate",
     "laws",
     "network",
     "parallel",
     "rollout",
     "stability",
+    "terrain",
+    "vehicles",
     "verlet",
 ]

@@ -45,6 +45,18 @@ __all__ = [
 ]
 
 
+FLAG_CONTACT_OVERFLOW = 1
+"""A contact mass needed more candidates than the contact grid holds."""
+FLAG_OFF_TERRAIN = 2
+"""A contact mass left the terrain's grid (it then feels no ground)."""
+
+
+def describe_flags(flags: int) -> list[str]:
+    """Names of the bits set in ``flags``."""
+    names = {FLAG_CONTACT_OVERFLOW: "contact_overflow", FLAG_OFF_TERRAIN: "off_terrain"}
+    return [name for bit, name in names.items() if int(flags) & bit]
+
+
 @pytree_dataclass
 class State:
     """The two-step state of one world (or a batch, with a leading axis).
@@ -55,12 +67,15 @@ class State:
       step: int32, steps taken.
       first_bad_step: int32, first step whose positions were not finite or
         beyond the position limit, ``-1`` while none.
+      flags: int32 bit set of run-time faults raised by force hooks since the
+        start (:data:`FLAG_CONTACT_OVERFLOW`, :data:`FLAG_OFF_TERRAIN`).
     """
 
     position: jnp.ndarray
     previous_position: jnp.ndarray
     step: jnp.ndarray
     first_bad_step: jnp.ndarray
+    flags: jnp.ndarray
 
     @property
     def diverged(self):
@@ -212,6 +227,7 @@ class Verlet:
             previous_position=x - self.dt * v,
             step=jnp.zeros(batch, jnp.int32),
             first_bad_step=-jnp.ones(batch, jnp.int32),
+            flags=jnp.zeros(batch, jnp.int32),
         )
 
     def velocity(self, state: State):
@@ -220,17 +236,17 @@ class Verlet:
 
     def step(self, state: State, params, external_force=None) -> State:
         """One step of one world; ``external_force``: ``(n_masses, dim)`` N."""
-        carry = (_to_kernel(state.position), _to_kernel(state.previous_position), state.step, state.first_bad_step)
         pk = _kernel_params(params, None, 0)
         ext = None if external_force is None else _to_kernel(jnp.asarray(external_force))
-        x, xp, n, bad = self.kernel_step(carry, pk, ext)
-        return State(_from_kernel(x), _from_kernel(xp), n, bad)
+        return _state_from_carry(self.kernel_step(_carry_from_state(state), pk, ext))
 
     def total_force(self, params_k, x, v, step, external=None):
-        """Total force ``(dim, n, *batch)`` (N) on every mass, in the kernel layout.
+        """Total force ``(dim, n, *batch)`` (N) on every mass, and the hook's flags.
 
         Links, gravity ``m g``, drag ``-c v``, the force hook and ``external``.
+        A hook returns a force, or ``(force, flags)`` with int32 ``flags`` per rollout.
         """
+        flags = None
         nb = x.ndim - 2
         total = self.link_force(params_k, x, v)
         g = jnp.asarray(self.gravity, x.dtype).reshape((-1, 1) + (1,) * nb)
@@ -238,10 +254,13 @@ class Verlet:
         if self.drag:
             total = total - self.drag * v
         if self.force_hook is not None:
-            total = total + self.force_hook(x, v, params_k, step)
+            hooked = self.force_hook(x, v, params_k, step)
+            if isinstance(hooked, tuple):
+                hooked, flags = hooked
+            total = total + hooked
         if external is not None:
             total = total + external
-        return total
+        return total, flags
 
     def link_force(self, params_k, x, v):
         """Sum of the link forces on every mass, kernel layout (N)."""
@@ -252,22 +271,24 @@ class Verlet:
         """One step in the kernel layout.
 
         Args:
-          carry: ``(x, x_prev, step, first_bad_step)`` with positions
-            ``(dim, n, *batch)`` and per-rollout ``step``/``first_bad_step``.
+          carry: ``(x, x_prev, step, first_bad_step, flags)`` with positions
+            ``(dim, n, *batch)`` and per-rollout int32 counters.
           params_k: :class:`~mass_net.network.Params` in the kernel layout.
           external: ``None`` or a force broadcastable to ``(dim, n, *batch)`` (N).
         """
-        x, xp, n, bad = carry
+        x, xp, n, bad, flags = carry
         dt = self.dt
         nb = x.ndim - 2
-        total = self.total_force(params_k, x, (x - xp) / dt, n, external)
+        total, raised = self.total_force(params_k, x, (x - xp) / dt, n, external)
+        if raised is not None:
+            flags = flags | raised
         mass = params_k.mass
         fixed = jnp.asarray(self.topology.fixed).reshape((1, -1) + (1,) * nb)
         x_new = jnp.where(fixed, x, 2.0 * x - xp + (dt * dt) * total / mass[None])
         finite = jnp.all(jnp.isfinite(x_new) & (jnp.abs(x_new) <= self.position_limit), axis=(0, 1))
         step_now = n + 1
         bad = jnp.where((bad < 0) & ~finite, step_now, bad)
-        return x_new, x, step_now, bad
+        return x_new, x, step_now, bad, flags
 
 
 def verlet(topology, dt, **kwargs) -> Verlet:
@@ -321,7 +342,7 @@ def _kernel_rollout(integ, carry, params_k, external, steps, every, checkpoint):
 
     def record_body(c, _):
         c = _advance(integ, c, params_k, external, every, checkpoint, start)
-        x, xp, n, _bad = c
+        x, xp, n = c[0], c[1], c[2]
         return c, (x, (x - xp) / integ.dt, jnp.max(n))
 
     if checkpoint:
@@ -332,12 +353,18 @@ def _kernel_rollout(integ, carry, params_k, external, steps, every, checkpoint):
 
 
 def _carry_from_state(state):
-    return (_to_kernel(state.position), _to_kernel(state.previous_position), state.step, state.first_bad_step)
+    return (
+        _to_kernel(state.position),
+        _to_kernel(state.previous_position),
+        state.step,
+        state.first_bad_step,
+        state.flags,
+    )
 
 
 def _state_from_carry(carry):
-    x, xp, n, bad = carry
-    return State(_from_kernel(x), _from_kernel(xp), n, bad)
+    x, xp, n, bad, flags = carry
+    return State(_from_kernel(x), _from_kernel(xp), n, bad, flags)
 
 
 def _external_kernel(external, batched, nb):

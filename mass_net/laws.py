@@ -291,6 +291,42 @@ def rolling(
     return _join(_add(lateral, longitudinal, _scale(-g, u)))
 
 
+def planar_wheel(
+    dv,
+    axle,
+    *,
+    normal_force,
+    lateral_friction,
+    rolling_resistance,
+    slip_velocity,
+    smooth=False,
+):
+    """A wheel j pressed onto a plane with a given normal force (planar worlds).
+
+    In a 2-D world seen from above, gravity presses every wheel onto the
+    ground plane with ``F_n = m g``; the wheel rolls along its plane and skids
+    across it. With ``a`` the unit axle direction and ``v = v_j - v_i`` (``i`` a
+    fixed ground point):
+
+    ``f_i = F_n (mu_lat c(|v_lat|) v_lat/|v_lat| + c_rr c(|v_lon|) v_lon/|v_lon|)``
+
+    Args:
+      dv: ``(dim, ...)`` wheel velocity relative to the ground (m/s).
+      axle: ``(dim, ...)`` axle direction (any length).
+      normal_force: ``F_n`` (N).
+      lateral_friction, rolling_resistance, slip_velocity: as in :func:`rolling`.
+    """
+    dv = _split(dv)
+    _, a = _direction(_split(axle))
+    v_lat = _scale(_dot(dv, a), a)
+    v_lon = _sub(dv, v_lat)
+    s_lat, t_lat = _direction(v_lat)
+    s_lon, t_lon = _direction(v_lon)
+    lateral = _scale(normal_force * lateral_friction * _coulomb(s_lat, slip_velocity, smooth), t_lat)
+    longitudinal = _scale(normal_force * rolling_resistance * _coulomb(s_lon, slip_velocity, smooth), t_lon)
+    return _join(_add(lateral, longitudinal))
+
+
 def attraction(d, dv, *, stiffness, max_force, damping, smooth=False):
     """Saturated attraction of a physical target j on a mass i.
 

@@ -40,6 +40,7 @@ __all__ = [
     "Topology",
     "accumulator",
     "row_gather",
+    "row_scatter",
 ]
 
 
@@ -139,6 +140,26 @@ def _rolling_force(d, dv, extra, p, o):
     )
 
 
+def _planar_wheel_force(d, dv, extra, p, o):
+    del d
+    axle_a, axle_b = extra
+    return laws.planar_wheel(
+        dv,
+        axle_b - axle_a,
+        normal_force=p["normal_force"],
+        lateral_friction=p["lateral_friction"],
+        rolling_resistance=p["rolling_resistance"],
+        slip_velocity=p["slip_velocity"],
+        smooth=o["smooth"],
+    )
+
+
+def _coulomb_core_damping(p):
+    """Viscous coefficient of the regularised Coulomb core, ``mu F_n / v_eps`` (N*s/m)."""
+    mu = jnp.maximum(p["lateral_friction"], p["rolling_resistance"])
+    return mu * p["normal_force"] / p["slip_velocity"]
+
+
 def _attraction_force(d, dv, extra, p, o):
     del extra
     return laws.attraction(
@@ -209,6 +230,19 @@ LAWS: dict[str, LawSpec] = {
             _CONTACT_OPTIONS,
             _rolling_force,
             _contact_stiffness,
+        ),
+        LawSpec(
+            "planar_wheel",
+            4,
+            {
+                "normal_force": None,
+                "lateral_friction": 0.8,
+                "rolling_resistance": 0.02,
+                "slip_velocity": 0.05,
+            },
+            {"smooth": False},
+            _planar_wheel_force,
+            lambda p, o: (jnp.zeros_like(p["normal_force"]), _coulomb_core_damping(p)),
         ),
         LawSpec(
             "attraction",
@@ -476,7 +510,8 @@ class NetworkBuilder:
                 arr = np.broadcast_to(arr, (n,))
                 if not np.all(np.isfinite(arr)):
                     raise ValueError(f"group {name!r}: parameter {key!r} must be finite")
-                if key in ("stiffness", "damping", "max_force", "slip_velocity") and np.any(arr < 0):
+                nonnegative = ("stiffness", "damping", "max_force", "slip_velocity", "normal_force")
+                if key in nonnegative and np.any(arr < 0):
                     raise ValueError(f"group {name!r}: parameter {key!r} must be non-negative, got {arr.min()}")
                 p[key] = jnp.asarray(arr, self.dtype)
             if "slip_velocity" in p and np.any(np.asarray(p["slip_velocity"]) <= 0):
@@ -580,6 +615,29 @@ def accumulator(ends0, ends1, n_masses, *, method="scatter"):
     accumulate.defvjp(fwd, bwd)
     del n_links
     return accumulate
+
+
+def row_scatter(idx, n_rows):
+    """``f -> F`` with ``F[:, m] = sum of f[:, k] over idx[k] == m`` (axis 1), gathers both ways.
+
+    ``f``: ``(dim, len(idx), *batch)``; ``F``: ``(dim, n_rows, *batch)``. The
+    forward pass sums through the inverse table, the backward pass is a gather.
+    """
+    idx = np.asarray(idx, np.int32)
+    table = _inverse_table(idx, n_rows)
+
+    @jax.custom_vjp
+    def scatter(f):
+        return _sum_rows(f, table)
+
+    def fwd(f):
+        return _sum_rows(f, table), None
+
+    def bwd(_, cotangent):
+        return (_take(cotangent, idx),)
+
+    scatter.defvjp(fwd, bwd)
+    return scatter
 
 
 class LinkKernel:

@@ -50,3 +50,44 @@ def mixed_world(dtype=jnp.float64, smooth=True, seed=0):
         "pull", "attraction", [frame[4]], [target[0]], stiffness=30.0, max_force=20.0, damping=2.0, smooth=smooth
     )
     return b.build()
+
+
+def vehicle_world(
+    kind="rover6",
+    ground=None,
+    *,
+    start=(0.0, 0.0, 0.0),
+    heading=0.0,
+    dt=1e-3,
+    target=None,
+    target_force=150.0,
+    target_damping=100.0,
+    dtype=jnp.float32,
+    spec=None,
+    **contact,
+):
+    """A vehicle on a terrain, optionally pulled by a physical target at ``target`` (x, y[, z]).
+
+    Returns ``(net, sim, hook, vehicle)``.
+    """
+    from mass_net import contacts, vehicles, verlet
+
+    b = NetworkBuilder(3, dtype=dtype)
+    vehicle = vehicles.build(kind, b, spec, start=start, heading=heading)
+    if target is not None:
+        t = b.add_masses(np.asarray(target, np.float64), fixed=True)[0]
+        n = len(vehicle.pull)
+        b.add_links(
+            "target",
+            "attraction",
+            vehicle.pull,
+            np.full(n, t),
+            stiffness=200.0 / n,
+            max_force=target_force / n,
+            damping=target_damping / n,
+        )
+    net = b.build()
+    hook = contacts.terrain_contact(ground, vehicle, **contact)
+    k, z = hook.stability_terms(net.n_masses)
+    sim = verlet(net.topology, dt, gravity=(0.0, 0.0, -9.81), force_hook=hook, extra_stiffness=k, extra_damping=z)
+    return net, sim, hook, vehicle

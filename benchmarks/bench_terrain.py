@@ -1,0 +1,169 @@
+"""rover6 on hilly terrain: rollout-steps/s against terrain size and batch.
+
+    python benchmarks/bench_terrain.py --json
+
+One JSON line per case: rover6 (70 kg, six rolling wheels) pulled by a
+physical target across a hilly terrain of about 128 x 128 balls and of four
+times that (256 x 256), at batch 1 and 1024, dt = 1 ms. Every rollout of a
+batch starts at its own place and heading with its own target. Then one line
+``{"case": "area_scaling", ...}`` with the ratio of the step times of the two
+terrains at batch 1024 (the contact grid makes it independent of the area).
+
+Figures are medians of --repeats timed runs after a compiling call;
+``all_wheels_contact_fraction`` is over records every 10 steps of all rollouts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mass_net import parallel
+
+parallel.use_host_cores()  # one JAX device per core, before JAX starts
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mass_net import NetworkBuilder, batch_rollout, contacts, integrate, terrain, vehicles, verlet  # noqa: E402
+
+RADIUS = 0.15  # terrain ball radius and lattice spacing (m)
+
+
+def hilly_terrain(balls_per_side, seed=1):
+    """Hills whose hex lattice holds about ``balls_per_side`` squared balls."""
+    size = (balls_per_side * RADIUS, balls_per_side * RADIUS * np.sqrt(3) / 2)
+    surface = terrain.hills(size=size, height=0.4, seed=seed)
+    return terrain.place_on_heightfield(surface, radius=RADIUS)
+
+
+def rover_world(ground):
+    b = NetworkBuilder(3)
+    rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
+    target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
+    n = len(rover.pull)
+    b.add_links(
+        "target",
+        "attraction",
+        rover.pull,
+        np.full(n, target),
+        stiffness=200.0 / n,
+        max_force=150.0 / n,
+        damping=100.0 / n,
+    )
+    net = b.build()
+    hook = contacts.terrain_contact(ground, rover)
+    k, z = hook.stability_terms(net.n_masses)
+    sim = verlet(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81), force_hook=hook, extra_stiffness=k, extra_damping=z)
+    return net, sim, hook, rover, target
+
+
+def starts(net, rover, target, ground, batch, seed=0):
+    """Per-rollout positions: the rover dropped onto the hills at a random place and heading."""
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = ground.bounds
+    local = np.asarray(net.positions, np.float64)
+    out = np.empty((batch,) + local.shape)
+    for i in range(batch):
+        cx, cy = rng.uniform(x0 + 3, x1 - 3), rng.uniform(y0 + 3, y1 - 3)
+        heading = rng.uniform(0, 2 * np.pi)
+        c, s = np.cos(heading), np.sin(heading)
+        p = local.copy()
+        p[:, :2] = local[:, :2] @ np.array([[c, -s], [s, c]]).T + (cx, cy)
+        p[:, 2] += terrain_height(ground, cx, cy) + 0.03
+        p[target] = (cx + 3 * c, cy + 3 * s, p[rover.reference[0], 2])
+        out[i] = p
+    return jnp.asarray(out, net.positions.dtype)
+
+
+def terrain_height(ground, x, y):
+    near = np.linalg.norm(ground.centers[:, :2] - (x, y), axis=1) < 1.0
+    return float(np.max(ground.centers[near, 2]) + ground.radius) if near.any() else 0.0
+
+
+def _block(tree):
+    jax.tree_util.tree_map(lambda a: a.block_until_ready(), tree)
+
+
+def bench(balls_per_side, batch, steps, repeats):
+    ground = hilly_terrain(balls_per_side)
+    net, sim, hook, rover, target = rover_world(ground)
+    state = sim.init(starts(net, rover, target, ground, batch))
+    run = lambda: batch_rollout(sim, state, net.params, steps, every=10)  # noqa: E731
+    t0 = time.perf_counter()
+    final, traj = run()
+    _block(final)
+    first = time.perf_counter() - t0
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _block(run())
+        walls.append(time.perf_counter() - t0)
+    wall = statistics.median(walls)
+    frames = traj.position.reshape((-1,) + traj.position.shape[2:])
+    vel = traj.velocity.reshape(frames.shape)
+    touching = hook.in_contact(integrate._to_kernel(frames), integrate._to_kernel(vel))
+    return {
+        "case": f"rover6/hills{balls_per_side}/batch{batch}",
+        "vehicle": "rover6",
+        "terrain_balls": ground.n_balls,
+        "terrain_m": [round(b, 2) for b in ground.bounds],
+        "candidates_per_cell": hook.grid.capacity,
+        "batch": batch,
+        "steps": steps,
+        "dt": sim.dt,
+        "devices": len(jax.devices()) if parallel.batch_sharding(batch) is not None else 1,
+        "wall_s": wall,
+        "rollout_steps_per_s": batch * steps / wall,
+        "compile_s": max(first - wall, 0.0),
+        "all_wheels_contact_fraction": float(np.mean(np.all(np.asarray(touching), axis=0))),
+        "diverged": int(np.sum(np.asarray(final.diverged))),
+        "flagged": int(np.sum(np.asarray(final.flags) != 0)),
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--sides", type=int, nargs="+", default=[128, 256])
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 1024])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args(argv)
+    rows = []
+    for side in args.sides:
+        for batch in args.batches:
+            rows.append(bench(side, batch, args.steps, args.repeats))
+            emit(rows[-1], args.json)
+    big = max(args.batches)
+    timed = {r["terrain_balls"]: r["wall_s"] for r in rows if r["batch"] == big}
+    if len(timed) >= 2:
+        small, large = min(timed), max(timed)
+        emit(
+            {
+                "case": "area_scaling",
+                "batch": big,
+                "terrain_balls": [small, large],
+                "step_time_ratio": timed[large] / timed[small],
+            },
+            args.json,
+        )
+    return rows
+
+
+def emit(row, as_json):
+    if as_json:
+        print(json.dumps(row), flush=True)
+    else:
+        print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
+
+
+if __name__ == "__main__":
+    main()

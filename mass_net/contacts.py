@@ -1,0 +1,436 @@
+"""Contacts at scale: contact balls (wheels, track balls) against terrain balls.
+
+The terrain balls are static (frozen, SOL). A uniform grid over their ``(x, y)``
+is built once, in numpy, at world construction: every cell lists the terrain
+balls that a contact ball anywhere in that cell could touch, padded to one
+static capacity. At run time each contact ball looks up its cell and evaluates
+its law against that fixed number of candidates, so the cost of a step does
+not grow with the terrain's area. A contact ball outside the grid feels no
+ground and raises :data:`~mass_net.integrate.FLAG_OFF_TERRAIN`; one in a cell
+whose list was cut to the capacity raises
+:data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW`. Neither is ever silent.
+
+Real obstacles (rocks) are balls too and join the same grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from mass_net import laws
+from mass_net import network as network_lib
+from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
+
+__all__ = ["ContactGrid", "TerrainContact", "terrain_contact"]
+
+_FAR = 1.0e6  # position of the padding ball (m): never within reach
+
+
+class ContactGrid:
+    """Static candidate lists of terrain balls per ``(x, y)`` cell.
+
+    Args:
+      centers: ``(n_balls, 3)`` terrain ball centres (m).
+      radii: scalar or ``(n_balls,)`` terrain ball radii (m).
+      reach: largest contact-ball radius that will query the grid (m).
+      cell_size: cell side (m); default: the median ball spacing.
+      capacity: candidates per cell; default: the largest count any cell needs.
+      max_bytes: refuse grids whose tables would exceed this many bytes.
+      floor_radius, max_penetration: when given (m), prune the candidates that
+        no contact ball of radius ``>= floor_radius`` can touch unless it sinks
+        more than ``max_penetration`` into a terrain ball; a contact ball found
+        below its cell's floor raises the overflow flag at run time.
+
+    Attributes:
+      table: ``(n_cells + 1, capacity)`` int32 ball indices; the padding index
+        ``n_balls`` is a ball far away; the last row (all padding) serves
+        queries outside the grid.
+      overflow: ``(n_cells + 1,)`` bool, cells whose list was cut to the capacity.
+      floor: ``(n_cells + 1,)`` lowest possible contact-ball centre height per
+        cell under the penetration bound (``-inf``: no pruning).
+      needed: the largest number of candidates a cell needed.
+    """
+
+    def __init__(
+        self,
+        centers,
+        radii,
+        reach,
+        *,
+        cell_size=None,
+        capacity=None,
+        max_bytes=2**30,
+        floor_radius=None,
+        max_penetration=0.05,
+    ):
+        centers = np.asarray(centers, np.float64)
+        if centers.ndim != 2 or centers.shape[1] != 3 or centers.shape[0] == 0:
+            raise ValueError(f"terrain centres must have shape (n, 3) with n > 0, got {centers.shape}")
+        if not np.all(np.isfinite(centers)):
+            raise ValueError("terrain centres must be finite")
+        radii = np.broadcast_to(np.asarray(radii, np.float64), (centers.shape[0],))
+        if cell_size is None:
+            cell_size = float(np.median(radii)) if np.median(radii) > 0 else 0.1
+        if not cell_size > 0:
+            raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+        # the grid covers every centre a contact ball touching a terrain ball can have
+        lo = centers[:, :2].min(axis=0) - radii.max() - reach
+        hi = centers[:, :2].max(axis=0) + radii.max() + reach
+        shape = np.maximum(np.ceil((hi - lo) / cell_size).astype(np.int64), 1)
+        n_cells = int(shape[0] * shape[1])
+        # A ball can touch a query ball whose centre lies in the cell when its
+        # (x, y) is within reach + its radius of the cell's rectangle.
+        margin = reach + radii.max()
+        span = int(math.ceil(margin / cell_size))
+        estimate = n_cells * (2 * span + 1) ** 2 * max(1.0, centers.shape[0] / n_cells) * 4
+        if estimate > max_bytes:
+            raise ValueError(
+                f"contact grid of {shape[0]} x {shape[1]} cells would need about {estimate / 2**20:.0f} MiB "
+                f"(limit {max_bytes / 2**20:.0f} MiB); use larger cells"
+            )
+        cell_of = np.minimum(((centers[:, :2] - lo) // cell_size).astype(np.int64), shape - 1)
+        cells, balls, dists = [], [], []
+        for di in range(-span, span + 1):
+            for dj in range(-span, span + 1):
+                target = cell_of - (di, dj)
+                valid = np.all((target >= 0) & (target < shape), axis=1)
+                rect_lo = lo + target[valid] * cell_size
+                nearest = np.clip(centers[valid, :2], rect_lo, rect_lo + cell_size)
+                dist = np.linalg.norm(centers[valid, :2] - nearest, axis=1)
+                ok = dist <= reach + radii[valid]
+                members = np.flatnonzero(valid)[ok]
+                cells.append(target[valid][ok, 0] * shape[1] + target[valid][ok, 1])
+                balls.append(members)
+                dists.append(dist[ok])
+        cells, balls, dists = np.concatenate(cells), np.concatenate(balls), np.concatenate(dists)
+        floor = np.full(n_cells + 1, -np.inf)
+        if floor_radius is not None and max_penetration is not None:
+            # A contact ball (radius >= floor_radius) that penetrates no terrain
+            # ball by more than max_penetration has its centre above the floor
+            # of its cell; balls too far below that floor cannot touch it.
+            rect_lo = lo + np.stack([cells // shape[1], cells % shape[1]], 1) * cell_size
+            far = np.maximum(np.abs(centers[balls, :2] - rect_lo), np.abs(centers[balls, :2] - rect_lo - cell_size))
+            # |x - p_b| >= r_floor + r_b - max_penetration at every (x, y) of the
+            # cell, at most `far` away from the ball: a lower bound on x_z.
+            reach_floor = floor_radius + radii[balls] - max_penetration
+            rise_sq = reach_floor**2 - np.sum(far**2, axis=1)
+            bound = np.where(rise_sq > 0, centers[balls, 2] + np.sqrt(np.maximum(rise_sq, 0.0)), -np.inf)
+            np.maximum.at(floor, cells, bound)
+            below = np.maximum(floor[cells] - centers[balls, 2], 0.0)
+            keep = dists**2 < (reach + radii[balls]) ** 2 - below**2
+            cells, balls, dists = cells[keep], balls[keep], dists[keep]
+        self.floor = floor
+        # by cell, nearest surface first (a big rock before the small balls beside it)
+        order = np.lexsort((dists - radii[balls], cells))
+        cells, balls = cells[order], balls[order]
+        counts = np.bincount(cells, minlength=n_cells)
+        rank = np.arange(cells.size) - np.concatenate([[0], np.cumsum(counts)[:-1]])[cells]
+        self.needed = int(counts.max()) if counts.size else 0
+        capacity = max(1, self.needed if capacity is None else int(capacity))
+        n = centers.shape[0]
+        table = np.full((n_cells + 1, capacity), n, np.int32)
+        keep = rank < capacity
+        table[cells[keep], rank[keep]] = balls[keep]
+        overflow = np.concatenate([counts > capacity, [False]])
+        self.table = table
+        self.overflow = overflow
+        self.capacity = capacity
+        self.origin = lo
+        self.cell_size = float(cell_size)
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.centers = centers
+        self.radii = radii
+        self.reach = float(reach)
+
+    @property
+    def n_cells(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+    def padded_centers(self) -> np.ndarray:
+        """``(n_balls + 1, 3)``: the centres and the far padding ball."""
+        return np.concatenate([self.centers, [[_FAR, _FAR, -_FAR]]])
+
+    def padded_radii(self) -> np.ndarray:
+        return np.concatenate([self.radii, [0.0]])
+
+    def cells(self, xy):
+        """Cell index of each ``(x, y)`` (``xy``: ``(2, ...)``), ``n_cells`` outside the grid."""
+        ij = jnp.floor((xy - jnp.asarray(self.origin, xy.dtype).reshape((2,) + (1,) * (xy.ndim - 1))) / self.cell_size)
+        i, j = ij[0], ij[1]
+        inside = (i >= 0) & (i < self.shape[0]) & (j >= 0) & (j < self.shape[1])
+        flat = i.astype(jnp.int32) * self.shape[1] + j.astype(jnp.int32)
+        return jnp.where(inside, flat, self.n_cells), inside
+
+
+def _sum_leading(a):
+    """Sum over the leading axis as slices (XLA CPU's reduction over a leading axis is slow)."""
+    total = a[0]
+    for k in range(1, a.shape[0]):
+        total = total + a[k]
+    return total
+
+
+class TerrainContact:
+    """A force hook: contact masses of a network against static terrain balls.
+
+    Only the chosen contact masses (the wheels, a track's balls) interact with
+    the terrain, as in the paper. For wheels the law is ``"rolling"``
+    (non-penetration plus sliding-free rolling, from each wheel's axle
+    masses); for other balls ``"contact"`` (non-penetration plus isotropic
+    Coulomb friction).
+
+    Args:
+      grid: the :class:`ContactGrid` of the terrain (and rocks).
+      masses: ``(n_contacts,)`` indices of the contact masses in the network.
+      radii: scalar or ``(n_contacts,)`` their radii (m).
+      law: ``"rolling"`` or ``"contact"``.
+      axles: ``(n_contacts, 2)`` mass indices whose difference is each wheel's
+        axle direction (``"rolling"`` only).
+      stiffness, damping: per-contact normal law (N/m, N*s/m).
+      friction: Coulomb coefficient (across the wheel plane for wheels).
+      rolling_resistance: along the wheel plane (``"rolling"``).
+      slip_velocity: Coulomb regularisation (m/s); an explicit step needs
+        ``slip_velocity > mu F_n dt / (2 m)`` (the stability check counts it).
+      smooth, smoothing: smooth law variant for gradients.
+      max_touching: how many terrain balls one contact ball may press at once,
+        for the stability check.
+      load: expected normal force per contact ball (N), for the stability check.
+      nearest: evaluate the law only for this many closest candidates (a cheap
+        distance test ranks them all); when one more candidate would touch too,
+        :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` is raised. ``None``:
+        every candidate.
+    """
+
+    def __init__(
+        self,
+        grid: ContactGrid,
+        masses,
+        radii,
+        *,
+        law="rolling",
+        axles=None,
+        stiffness=3.0e4,
+        damping=600.0,
+        friction=0.8,
+        rolling_resistance=0.02,
+        slip_velocity=0.01,
+        smooth=False,
+        smoothing=1e-3,
+        max_touching=3,
+        load=0.0,
+        nearest=None,
+    ):
+        self.grid = grid
+        self.masses = np.asarray(masses, np.int32).ravel()
+        self.radii = np.broadcast_to(np.asarray(radii, np.float64), self.masses.shape).copy()
+        if law not in ("rolling", "contact"):
+            raise ValueError(f"law must be 'rolling' or 'contact', got {law!r}")
+        if law == "rolling":
+            if axles is None:
+                raise ValueError("the rolling law needs the axle masses of every wheel (axles=(n, 2))")
+            axles = np.asarray(axles, np.int32)
+            if axles.shape != (self.masses.size, 2):
+                raise ValueError(f"axles must have shape ({self.masses.size}, 2), got {axles.shape}")
+        if self.radii.max() > grid.reach + 1e-12:
+            raise ValueError(f"contact radius {self.radii.max()} m exceeds the grid's reach {grid.reach} m")
+        if not slip_velocity > 0:
+            raise ValueError(f"slip_velocity must be positive, got {slip_velocity!r}")
+        self.law = law
+        self.axles = axles
+        self.stiffness = float(stiffness)
+        self.damping = float(damping)
+        self.friction = float(friction)
+        self.rolling_resistance = float(rolling_resistance)
+        self.slip_velocity = float(slip_velocity)
+        self.smooth = bool(smooth)
+        self.smoothing = float(smoothing)
+        self.max_touching = int(max_touching)
+        if nearest is not None and int(nearest) < max(1, self.max_touching):
+            raise ValueError(f"nearest must be at least max_touching = {self.max_touching}, got {nearest!r}")
+        self.nearest = None if nearest is None else int(nearest)
+        self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
+        self._centers = grid.padded_centers()
+        self._ball_radii = grid.padded_radii()
+
+    # -- stability ----------------------------------------------------------
+    def stability_terms(self, n_masses):
+        """``(extra_stiffness, extra_damping)`` per mass (N/m, N*s/m) for the check.
+
+        A contact ball pressing ``max_touching`` balls sees that many times the
+        contact stiffness and damping, plus the viscous core of its Coulomb law,
+        ``mu F_n / v_eps``.
+        """
+        k = np.zeros(n_masses)
+        z = np.zeros(n_masses)
+        np.add.at(k, self.masses, self.max_touching * self.stiffness)
+        core = max(self.friction, self.rolling_resistance) * self.load / self.slip_velocity
+        np.add.at(z, self.masses, self.max_touching * self.damping + core)
+        return k, z
+
+    # -- kernel ---------------------------------------------------------------
+    def _candidates(self, xw):
+        """Candidate ball indices ``(n_contacts, *batch, capacity)`` and flags per rollout."""
+        cells, inside = self.grid.cells(xw[:2])
+        table = jnp.asarray(self.grid.table)
+        cand = jnp.take(table, cells, axis=0)
+        over = jnp.take(jnp.asarray(self.grid.overflow), cells, axis=0)
+        if np.isfinite(self.grid.floor).any():
+            floor = jnp.take(jnp.asarray(np.nan_to_num(self.grid.floor, neginf=-_FAR), xw.dtype), cells, axis=0)
+            over = over | (xw[2] < floor)
+        batch_axes = tuple(range(1, cells.ndim)) if cells.ndim > 1 else None
+        del batch_axes
+        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
+            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
+        )
+        return cand, flags.astype(jnp.int32)
+
+    def pair_terms(self, x, v):
+        """Per-candidate contact forces on the terrain side and normal magnitudes.
+
+        The candidates of each cell are sorted nearest first; the law runs on
+        the first ``nearest`` of them and a cheap distance test on the rest
+        raises :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` if any of those
+        would touch too.
+
+        Returns ``(f, g, flags)``: ``f`` ``(dim, nearest, n_contacts, *batch)``
+        force on the terrain ball (the contact ball gets ``-f``), ``g`` the
+        normal magnitudes ``(nearest, n_contacts, *batch)`` (N).
+        """
+        idx = self.masses
+        xw = jnp.take(x, idx, axis=1)
+        vw = jnp.take(v, idx, axis=1)
+        cand, flags = self._candidates(xw)  # (W, *b, C)
+        centers = jnp.asarray(self._centers.T, x.dtype)  # (3, n_balls + 1)
+        radii = jnp.asarray(self._ball_radii, x.dtype)
+        rw = jnp.asarray(self.radii, x.dtype).reshape((len(idx),) + (1,) * (x.ndim - 2))
+        k = cand.shape[-1] if self.nearest is None else min(self.nearest, cand.shape[-1])
+        if k < cand.shape[-1]:
+            rest = cand[..., k:]
+            gap = xw[..., None] - jnp.take(centers, rest, axis=1)
+            reach = jnp.take(radii, rest) + rw[..., None]
+            touching = gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2 < reach**2
+            flags = flags | jnp.where(jnp.any(touching, axis=(0, -1)), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
+        # candidates first, batch innermost: (K, W, *b)
+        near = jnp.moveaxis(cand[..., :k], -1, 0)
+        pc = jnp.take(centers, near, axis=1)  # (3, K, W, *b)
+        distance = jnp.take(radii, near) + rw[None]
+        d_t = tuple(xw[c][None] - pc[c] for c in range(3))
+        dv_t = tuple(jnp.broadcast_to(vw[c][None], pc.shape[1:]) for c in range(3))
+        g, _, u = laws._buttress_magnitude(
+            d_t, dv_t, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
+        )
+        vt, _, _ = laws._tangential(dv_t, u)
+        if self.law == "rolling":
+            a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
+            axle_arr = jnp.take(x, b_idx, axis=1) - jnp.take(x, a_idx, axis=1)
+            axle = tuple(axle_arr[c][None] for c in range(3))
+            _, a = laws._direction(laws._sub(axle, laws._scale(laws._dot(axle, u), u)))
+            v_lat = laws._scale(laws._dot(vt, a), a)
+            v_lon = laws._sub(vt, v_lat)
+            s_lat, t_lat = laws._direction(v_lat)
+            s_lon, t_lon = laws._direction(v_lon)
+            lat = laws._scale(g * self.friction * laws._coulomb(s_lat, self.slip_velocity, self.smooth), t_lat)
+            lon = laws._scale(
+                g * self.rolling_resistance * laws._coulomb(s_lon, self.slip_velocity, self.smooth), t_lon
+            )
+            f = laws._add(lat, lon, laws._scale(-g, u))
+        else:
+            speed, t = laws._direction(vt)
+            slide = self.friction * g * laws._coulomb(speed, self.slip_velocity, self.smooth)
+            f = laws._add(laws._scale(-g, u), laws._scale(slide, t))
+        return f, g, flags
+
+    def __call__(self, x, v, params_k, step):
+        """The force hook: ``(force (dim, n, *batch), flags)``."""
+        del params_k, step
+        f, _, flags = self.pair_terms(x, v)
+        on_contacts = jnp.stack([-_sum_leading(fk) for fk in f])  # (dim, W, *b)
+        scatter = self._scatter(x.shape[1])
+        return scatter(on_contacts), flags
+
+    def _scatter(self, n_masses):
+        cached = getattr(self, "_scatter_cache", None)
+        if cached is None or cached[0] != n_masses:
+            cached = (n_masses, network_lib.row_scatter(self.masses, n_masses))
+            self._scatter_cache = cached
+        return cached[1]
+
+    # -- reports --------------------------------------------------------------
+    def normal_forces(self, x, v):
+        """Total normal force on each contact ball, ``(n_contacts, *batch)`` (N), kernel layout in."""
+        _, g, _ = self.pair_terms(x, v)
+        return _sum_leading(g)
+
+    def in_contact(self, x, v):
+        """Whether each contact ball touches the terrain, ``(n_contacts, *batch)``."""
+        return self.normal_forces(x, v) > 0
+
+
+def terrain_contact(
+    terrain,
+    vehicle,
+    *,
+    obstacles=None,
+    capacity=None,
+    cell_size=None,
+    smooth=False,
+    smoothing=1e-3,
+    max_touching=3,
+    gravity=9.81,
+    max_penetration=0.05,
+    nearest=None,
+) -> TerrainContact:
+    """The contact hook between a vehicle's wheels and a terrain (and rocks).
+
+    Args:
+      terrain: a :class:`~mass_net.terrain.Terrain` (its balls and ground law).
+      vehicle: a :class:`~mass_net.vehicles.Vehicle` (its wheels, radii, axles, law).
+      obstacles: optional ``(centers (k, 3), radii (k,))`` of rock balls that
+        join the same grid.
+      capacity, cell_size: of the :class:`ContactGrid` (defaults: what the
+        terrain needs; half the terrain ball radius).
+      gravity: m/s^2, for the expected wheel load of the stability check.
+      max_penetration: deepest a wheel may sink into a terrain ball before the
+        overflow flag is raised (m); it lets the grid drop candidates that only
+        a sunken wheel could touch.
+      nearest: the law runs on this many nearest candidates (see :class:`TerrainContact`).
+    """
+    centers = np.asarray(terrain.centers, np.float64)
+    radii = np.full(centers.shape[0], float(terrain.radius))
+    if obstacles is not None:
+        rock_centers, rock_radii = obstacles
+        rock_centers = np.asarray(rock_centers, np.float64).reshape(-1, 3)
+        centers = np.concatenate([centers, rock_centers])
+        radii = np.concatenate([radii, np.broadcast_to(np.asarray(rock_radii, np.float64), (rock_centers.shape[0],))])
+    reach = float(np.max(vehicle.wheel_radius))
+    grid = ContactGrid(
+        centers,
+        radii,
+        reach,
+        cell_size=cell_size or 0.5 * float(terrain.radius),
+        capacity=capacity,
+        floor_radius=float(np.min(vehicle.wheel_radius)),
+        max_penetration=max_penetration,
+    )
+    law = terrain.law
+    load = vehicle.total_mass * gravity / len(vehicle.wheels)
+    return TerrainContact(
+        grid,
+        vehicle.wheels,
+        vehicle.wheel_radius,
+        law="rolling" if vehicle.contact_law == "rolling" else "contact",
+        axles=vehicle.axles if vehicle.contact_law == "rolling" else None,
+        stiffness=law.stiffness,
+        damping=law.damping,
+        friction=law.friction,
+        rolling_resistance=law.rolling_resistance,
+        slip_velocity=law.slip_velocity,
+        smooth=smooth,
+        smoothing=smoothing,
+        max_touching=max_touching,
+        load=load,
+        nearest=nearest,
+    )
