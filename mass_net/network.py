@@ -651,9 +651,7 @@ class LinkKernel:
     def __init__(self, topology: Topology, *, method="scatter"):
         self.topology = topology
         n = topology.n_masses
-        self._gathers = [
-            [row_gather(g.ends[:, k], n) for k in range(g.spec.n_ends)] for g in topology.groups
-        ]
+        self._gathers = [[row_gather(g.ends[:, k], n) for k in range(g.spec.n_ends)] for g in topology.groups]
         ends0 = np.concatenate([g.ends[:, 0] for g in topology.groups] or [np.zeros(0, np.int32)])
         ends1 = np.concatenate([g.ends[:, 1] for g in topology.groups] or [np.zeros(0, np.int32)])
         self._accumulate = accumulator(ends0, ends1, n, method=method) if topology.n_links else None
