@@ -251,7 +251,8 @@ def test_direct_placement_on_planes_is_exact():
     np.testing.assert_allclose(pairs.min(axis=1), r, rtol=1e-9)
     # the envelope's deepest dip is at the lattice triangles' circumcentres: r - sqrt(r^2 - r^2 / 3)
     xy = _fine_grid((1.2, 0.8, 1.6, 1.2), 0.0, r / 60.0)
-    dip = (h - _envelope(ter.centers, r, xy)).max() / r
+    near = ter.centers[_inside(ter.centers, (1.2, 0.8, 1.6, 1.2), -r)]
+    dip = (h - _envelope(near, r, xy)).max() / r
     assert 1.0 - math.sqrt(2.0 / 3.0) - 0.01 < dip <= 1.0 - math.sqrt(2.0 / 3.0) + 1e-9
     # on an incline the balls touch the plane from below: distance r exactly
     incline = terrain.from_heightfield(0.3 * 0.25 * np.arange(13.0)[None, :].repeat(9, 0), 0.25)
