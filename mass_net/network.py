@@ -556,6 +556,17 @@ def _sum_rows(columns, table):
     return total
 
 
+def _linear_op(forward, transpose):
+    """A linear map whose VJP is the given transpose (custom_vjp)."""
+
+    @jax.custom_vjp
+    def op(a):
+        return forward(a)
+
+    op.defvjp(lambda a: (forward(a), None), lambda _, cotangent: (transpose(cotangent),))
+    return op
+
+
 def row_gather(idx, n_rows):
     """``x -> x[:, idx]`` along axis 1, whose gradient is a gather too.
 
@@ -565,19 +576,18 @@ def row_gather(idx, n_rows):
     """
     idx = np.asarray(idx, np.int32)
     table = _inverse_table(idx, n_rows)
+    return _linear_op(lambda x: _take(x, idx), lambda ct: _sum_rows(ct, table))
 
-    @jax.custom_vjp
-    def gather(x):
-        return _take(x, idx)
 
-    def fwd(x):
-        return _take(x, idx), None
+def row_scatter(idx, n_rows):
+    """``f -> F`` with ``F[:, m] = sum of f[:, k] over idx[k] == m`` (axis 1), gathers both ways.
 
-    def bwd(_, cotangent):
-        return (_sum_rows(cotangent, table),)
-
-    gather.defvjp(fwd, bwd)
-    return gather
+    ``f``: ``(dim, len(idx), *batch)``; ``F``: ``(dim, n_rows, *batch)``. The
+    forward pass sums through the inverse table, the backward pass is a gather.
+    """
+    idx = np.asarray(idx, np.int32)
+    table = _inverse_table(idx, n_rows)
+    return _linear_op(lambda f: _sum_rows(f, table), lambda ct: _take(ct, idx))
 
 
 def accumulator(ends0, ends1, n_masses, *, method="scatter"):
@@ -592,7 +602,6 @@ def accumulator(ends0, ends1, n_masses, *, method="scatter"):
         raise ValueError(f"unknown accumulation method {method!r}; use 'scatter' or 'gather'")
     ends0 = np.asarray(ends0, np.int32)
     ends1 = np.asarray(ends1, np.int32)
-    n_links = ends0.size
     table = _inverse_table(np.concatenate([ends0, ends1]), n_masses)
 
     def forward(forces):
@@ -602,42 +611,7 @@ def accumulator(ends0, ends1, n_masses, *, method="scatter"):
             return total.at[:, ends0].add(forces).at[:, ends1].add(-forces)
         return _sum_rows(jnp.concatenate([forces, -forces], axis=1), table)
 
-    @jax.custom_vjp
-    def accumulate(forces):
-        return forward(forces)
-
-    def fwd(forces):
-        return forward(forces), None
-
-    def bwd(_, cotangent):
-        return (_take(cotangent, ends0) - _take(cotangent, ends1),)
-
-    accumulate.defvjp(fwd, bwd)
-    del n_links
-    return accumulate
-
-
-def row_scatter(idx, n_rows):
-    """``f -> F`` with ``F[:, m] = sum of f[:, k] over idx[k] == m`` (axis 1), gathers both ways.
-
-    ``f``: ``(dim, len(idx), *batch)``; ``F``: ``(dim, n_rows, *batch)``. The
-    forward pass sums through the inverse table, the backward pass is a gather.
-    """
-    idx = np.asarray(idx, np.int32)
-    table = _inverse_table(idx, n_rows)
-
-    @jax.custom_vjp
-    def scatter(f):
-        return _sum_rows(f, table)
-
-    def fwd(f):
-        return _sum_rows(f, table), None
-
-    def bwd(_, cotangent):
-        return (_take(cotangent, idx),)
-
-    scatter.defvjp(fwd, bwd)
-    return scatter
+    return _linear_op(forward, lambda ct: _take(ct, ends0) - _take(ct, ends1))
 
 
 class LinkKernel:
