@@ -32,7 +32,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mass_net import NetworkBuilder, batch_rollout, contacts, integrate, terrain, vehicles, verlet  # noqa: E402
+from mass_net import NetworkBuilder, batch_rollout, contacts, integrate, terrain, vehicles  # noqa: E402
 
 RADIUS = 0.15  # terrain ball radius and lattice spacing (m)
 
@@ -60,8 +60,7 @@ def rover_world(ground):
     )
     net = b.build()
     hook = contacts.terrain_contact(ground, rover)
-    k, z = hook.stability_terms(net.n_masses)
-    sim = verlet(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81), force_hook=hook, extra_stiffness=k, extra_damping=z)
+    sim = hook.integrator(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81))
     return net, sim, hook, rover, target
 
 

@@ -20,7 +20,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net import laws
+from mass_net import integrate, laws
 from mass_net import network as network_lib
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
 
@@ -269,6 +269,11 @@ class TerrainContact:
         core = max(self.friction, self.rolling_resistance) * self.load / self.slip_velocity
         np.add.at(z, self.masses, self.max_touching * self.damping + core)
         return k, z
+
+    def integrator(self, topology, dt, **kwargs):
+        """The :func:`~mass_net.integrate.verlet` integrator with this hook and its stability terms."""
+        k, z = self.stability_terms(topology.n_masses)
+        return integrate.verlet(topology, dt, force_hook=self, extra_stiffness=k, extra_damping=z, **kwargs)
 
     # -- kernel ---------------------------------------------------------------
     def _candidates(self, xw):

@@ -57,8 +57,7 @@ def test_contact_overflow_is_flagged_not_silent():
     cut = contacts.terrain_contact(ground, ball, capacity=full.grid.capacity // 3, nearest=None)
     few = contacts.terrain_contact(ground, ball, nearest=3)
     for hook, expect in ((full, 0), (cut, integrate.FLAG_CONTACT_OVERFLOW), (few, integrate.FLAG_CONTACT_OVERFLOW)):
-        k, z = hook.stability_terms(net.n_masses)
-        sim = verlet(net.topology, 5e-4, gravity=(0, 0, -G), force_hook=hook, extra_stiffness=k, extra_damping=z)
+        sim = hook.integrator(net.topology, 5e-4, gravity=(0, 0, -G))
         final, _ = rollout(sim, sim.init(net.positions), net.params, 200)
         assert int(final.flags) & integrate.FLAG_CONTACT_OVERFLOW == expect
         assert integrate.describe_flags(int(final.flags)) == (["contact_overflow"] if expect else [])
@@ -230,8 +229,7 @@ def test_falling_wheel_does_not_tunnel():
         wheels=wheel, wheel_radius=np.array([0.17]), axles=None, contact_law="contact", total_mass=10.0
     )
     hook = contacts.terrain_contact(ground, ball)
-    k, z = hook.stability_terms(net.n_masses)
-    sim = verlet(net.topology, 1e-3, gravity=(0, 0, -G), force_hook=hook, extra_stiffness=k, extra_damping=z)
+    sim = hook.integrator(net.topology, 1e-3, gravity=(0, 0, -G))
     state = sim.init(net.positions, np.array([[0.0, 0.0, -5.0]]))
     final, traj = rollout(sim, state, net.params, 1500, every=1)
     z_min = float(np.min(np.asarray(traj.position[:, 0, 2])))

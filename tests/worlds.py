@@ -70,7 +70,7 @@ def vehicle_world(
 
     Returns ``(net, sim, hook, vehicle)``.
     """
-    from mass_net import contacts, vehicles, verlet
+    from mass_net import contacts, vehicles
 
     b = NetworkBuilder(3, dtype=dtype)
     vehicle = vehicles.build(kind, b, spec, start=start, heading=heading)
@@ -88,6 +88,5 @@ def vehicle_world(
         )
     net = b.build()
     hook = contacts.terrain_contact(ground, vehicle, **contact)
-    k, z = hook.stability_terms(net.n_masses)
-    sim = verlet(net.topology, dt, gravity=(0.0, 0.0, -9.81), force_hook=hook, extra_stiffness=k, extra_damping=z)
+    sim = hook.integrator(net.topology, dt, gravity=(0.0, 0.0, -9.81))
     return net, sim, hook, vehicle
