@@ -231,7 +231,12 @@ class Rover6Spec:
       track: distance between left and right wheels (m).
       top_height: height of each module's top mass above its hubs (m).
       joint_height: height of the ball joints above the hubs (m).
-      wheel_mass, top_mass, joint_mass: kg (default total 70 kg).
+      wheel_mass, top_mass, joint_mass, hitch_mass: kg (default total 70 kg).
+      hitch: distance of the tow hitch ahead of the front axle (m), at hub
+        height, rigidly tied to the front module; a physical target pulls the
+        hitch, so the front module steers toward it like a towed axle (a
+        lateral pull on the wheels themselves meets their lateral friction and
+        turns nothing). ``0``: no hitch, the target pulls the six wheels.
       stiffness, damping: rigid links (N/m, N*s/m).
       joint_stiffness, joint_damping: the articulations' soft links.
       locked: lock the joints (the rigid6 variant).
@@ -243,8 +248,10 @@ class Rover6Spec:
     top_height: float = 0.35
     joint_height: float = 0.25
     wheel_mass: float = 7.0
-    top_mass: float = 20.0 / 3.0
+    top_mass: float = 6.0
     joint_mass: float = 4.0
+    hitch: float = 0.45
+    hitch_mass: float = 2.0
     stiffness: float = 1.0e5
     damping: float = 100.0
     joint_stiffness: float = 2.0e4
@@ -290,6 +297,13 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
             rigid += pairs + [(hubs[k][0], hubs[k + 1][1]), (hubs[k][1], hubs[k + 1][0]), (tops[k], tops[k + 1])]
         else:
             soft += pairs
+    pull = None
+    if spec.hitch > 0:
+        hitch = builder.add_masses(
+            _place([[spec.axle_spacing + spec.hitch, 0.0, r]], start, heading, 3), mass=spec.hitch_mass
+        )[0]
+        rigid += [(hitch, hubs[0][0]), (hitch, hubs[0][1]), (hitch, tops[0])]
+        pull = np.array([hitch])
     builder.add_links(f"{name}_rigid", "spring_damper", np.array(rigid), stiffness=spec.stiffness, damping=spec.damping)
     if soft:
         builder.add_links(
@@ -303,7 +317,7 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
     axles = np.array([(right, left) for left, right in hubs for _ in range(2)])
     masses = np.arange(first, builder.n_masses)
     builder.label(name, masses)
-    total = 6 * spec.wheel_mass + 3 * spec.top_mass + 2 * spec.joint_mass
+    total = 6 * spec.wheel_mass + 3 * spec.top_mass + 2 * spec.joint_mass + (spec.hitch_mass if spec.hitch > 0 else 0.0)
     return Vehicle(
         kind=kind,
         masses=masses,
@@ -311,7 +325,7 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
         wheel_radius=np.full(6, r),
         axles=axles,
         contact_law="rolling",
-        pull=wheels,
+        pull=wheels if pull is None else pull,
         reference=np.array([tops[1]]),
         frame=(np.array([tops[2]]), np.array([tops[0]]), np.array([hubs[1][1]]), np.array([hubs[1][0]])),
         total_mass=float(total),

@@ -1,4 +1,31 @@
-"""planning: scenarios, generalized obstacles, physical targets, evaluation and tuning.
+"""planning: scenarios, generalized obstacles, physical targets, metrics and batch evaluation.
 
-Not built yet: see the planning and tuning issues.
+A plan SP = (C, g1 ... gn) (a safe channel and subgoals) becomes a world
+(:func:`planning.world.build_world`): the vehicle's network, the terrain's
+balls, the channel's borders and the real obstacles as generalized obstacles,
+and one physical target per subgoal. :class:`planning.evaluate.Evaluator`
+rolls out thousands of target placements at once and
+:mod:`planning.metrics` judges them; ``physplan`` (:mod:`planning.cli`) is the
+command line.
 """
+
+from planning import evaluate, metrics, obstacles, scenario, targets, world
+from planning.evaluate import Evaluator
+from planning.scenario import Scenario, ScenarioError, load
+from planning.world import World, WorldError, build_world
+
+__all__ = [
+    "Evaluator",
+    "Scenario",
+    "ScenarioError",
+    "World",
+    "WorldError",
+    "build_world",
+    "evaluate",
+    "load",
+    "metrics",
+    "obstacles",
+    "scenario",
+    "targets",
+    "world",
+]

@@ -1,0 +1,434 @@
+"""The ``physplan`` command line (also ``python -m planning``).
+
+``physplan evaluate [SCENARIO]``: roll out a batch of target placements and judge them;
+``physplan check SCENARIO``: validate a scenario and describe its world;
+``physplan render SCENARIO --out FILE``: draw the world and its rollouts.
+
+Exit status: 0 when the command completed (whatever the plans' success), 2 for
+bad input (a scenario, a placements file, an option; the message names the
+file, the key and the problem), 1 for an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+DEFAULT_SCENARIO = "corridor_train.toml"
+
+
+class BadInput(Exception):
+    """Bad input from the user: printed as ``physplan: error: <message>``, exit status 2."""
+
+
+# -- files -----------------------------------------------------------------------------------------
+
+
+def atomic_write(path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _json_clean(value):
+    """NaN and Inf become ``null``: JSON has no such numbers."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_clean(v) for v in value]
+    return value
+
+
+def load_placements(path, n_subgoals):
+    """Placements ``(n_plans, n_subgoals, 2)`` from ``.npy``, ``.npz`` (key ``placements``) or ``.json``."""
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"{path}: placements file not found")
+    try:
+        if path.suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+        elif path.suffix == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                if "placements" not in data:
+                    raise BadInput(f"{path}: no array 'placements' (found {sorted(data.files)})")
+                arr = data["placements"]
+        elif path.suffix == ".json":
+            raw = json.loads(path.read_text())
+            if isinstance(raw, dict):
+                if "placements" not in raw:
+                    raise BadInput(f"{path}: key 'placements' missing (found {sorted(raw)})")
+                raw = raw["placements"]
+            arr = np.asarray(raw, dtype=np.float64)
+        else:
+            raise BadInput(f"{path}: placements must be .npy, .npz or .json, not '{path.suffix}'")
+    except BadInput:
+        raise
+    except (ValueError, OSError, json.JSONDecodeError) as err:
+        raise BadInput(f"{path}: cannot read placements: {err}") from None
+    arr = np.asarray(arr)
+    if not np.issubdtype(arr.dtype, np.number):
+        raise BadInput(f"{path}: placements must be numbers, found dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if arr.ndim == 2 and n_subgoals == 1 and arr.shape[1] == 2:
+        arr = arr[:, None, :]
+    if arr.ndim != 3 or arr.shape[1:] != (n_subgoals, 2) or arr.shape[0] == 0:
+        raise BadInput(
+            f"{path}: placements must have shape (n_plans, {n_subgoals}, 2) for {n_subgoals} subgoal(s), "
+            f"found {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0][0])
+        raise BadInput(f"{path}: placement {bad} is not finite")
+    return arr
+
+
+def _scenario_path(arg):
+    if arg is not None:
+        return Path(arg)
+    return Path(str(resources.files("planning").joinpath("data", DEFAULT_SCENARIO)))
+
+
+def _load_scenario(arg):
+    from planning import scenario as scenario_lib
+
+    try:
+        return scenario_lib.load(_scenario_path(arg))
+    except scenario_lib.ScenarioError as err:
+        raise BadInput(str(err)) from None
+
+
+def _world(scn, path):
+    import jax
+
+    from planning.world import WorldError, build_world
+
+    if scn.sim.precision == "float64":
+        jax.config.update("jax_enable_x64", True)
+    try:
+        return build_world(scn)
+    except WorldError as err:
+        raise BadInput(f"{path}: {err}") from None
+
+
+def placements_from_args(args, scn):
+    """The placements the options ask for: a file, a random sample, a grid, or the scenario's own."""
+    base = scn.placements
+    chosen = [bool(args.placements), args.sample is not None, args.grid is not None]
+    if sum(chosen) > 1:
+        raise BadInput("choose one of --placements, --sample and --grid")
+    if args.placements:
+        return load_placements(args.placements, base.shape[0])
+    if args.sample is not None:
+        if args.sample < 1:
+            raise BadInput(f"--sample must be at least 1, got {args.sample}")
+        rng = np.random.default_rng(args.seed)
+        return base[None] + args.spread * rng.standard_normal((args.sample, *base.shape))
+    if args.grid is not None:
+        nx, ny = args.grid
+        if nx < 1 or ny < 1:
+            raise BadInput(f"--grid needs positive counts, got {nx} {ny}")
+        if not 0 <= args.subgoal < base.shape[0]:
+            raise BadInput(f"--subgoal must be in 0..{base.shape[0] - 1}, got {args.subgoal}")
+        cx, cy = base[args.subgoal]
+        xs = np.linspace(cx - args.spread, cx + args.spread, nx) if nx > 1 else np.array([cx])
+        ys = np.linspace(cy - args.spread, cy + args.spread, ny) if ny > 1 else np.array([cy])
+        out = np.repeat(base[None], nx * ny, axis=0)
+        gx, gy = np.meshgrid(xs, ys)  # row-major: y slowest
+        out[:, args.subgoal, 0] = gx.ravel()
+        out[:, args.subgoal, 1] = gy.ravel()
+        return out
+    return base[None]
+
+
+# -- evaluate --------------------------------------------------------------------------------------
+
+
+def _fingerprint(scn, placements, batch_size, record_every):
+    from planning import scenario as scenario_lib
+
+    h = hashlib.sha256()
+    h.update(json.dumps(scenario_lib.to_dict(scn), sort_keys=True, default=str).encode())
+    h.update(np.ascontiguousarray(placements, np.float64).tobytes())
+    h.update(f"{batch_size}:{record_every}".encode())
+    return h.hexdigest()[:16]
+
+
+def _memory_limit():
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 8 * 2**30
+
+
+def _flat_row(plan):
+    row = {}
+    for key, value in plan.items():
+        if key == "placement":
+            for i, (x, y) in enumerate(value):
+                row[f"placement_{i}_x"], row[f"placement_{i}_y"] = x, y
+        elif key == "flags":
+            row[key] = ";".join(value)
+        else:
+            row[key] = "" if value is None else value
+    return row
+
+
+def _csv_text(plans):
+    buf = io.StringIO()
+    rows = [_flat_row(p) for p in plans]
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _summary_table(summary, wall_s, sim_s):
+    lines = [
+        f"plans            {summary['n_plans']}",
+        f"success rate     {summary['success_rate']:.3f} ({summary['n_success']} of {summary['n_plans']})",
+    ]
+    if summary.get("median_time_to_goal") is not None:
+        lines.append(f"time to goal     {summary['median_time_to_goal']:.2f} s (median of the successes)")
+    lines.append(f"subgoals reached {summary['mean_subgoals_reached']:.2f} (mean)")
+    lines.append(f"collision rate   {summary['collision_rate']:.3f}")
+    lines.append(f"diverged         {summary['diverged']}")
+    for reason, count in summary["failures"].items():
+        lines.append(f"failed: {reason:<32s} {count}")
+    lines.append(
+        f"wall {wall_s:.1f} s for {summary['n_plans']} x {sim_s:g} s simulated "
+        f"({summary['n_plans'] / max(wall_s, 1e-9):.1f} plans/s)"
+    )
+    return "\n".join(lines)
+
+
+def cmd_evaluate(args):
+    from tqdm import tqdm
+
+    from planning.evaluate import Evaluator
+    from planning.metrics import summarize
+
+    path = _scenario_path(args.scenario)
+    scn = _load_scenario(args.scenario)
+    placements = placements_from_args(args, scn)
+    if args.resume and not args.out:
+        raise BadInput("--resume needs --out: the results file to continue")
+    if args.batch_size < 1:
+        raise BadInput(f"--batch-size must be at least 1, got {args.batch_size}")
+    if args.record_every is not None and not args.record_every > 0:
+        raise BadInput(f"--record-every must be positive, got {args.record_every}")
+    record_every = args.record_every if args.trajectories else None
+    if args.trajectories and record_every is None:
+        record_every = 0.1
+    world = _world(scn, path)
+    n = placements.shape[0]
+    ev = Evaluator(world, batch_size=min(args.batch_size, n), record_every=record_every)
+    need = ev.memory_estimate()
+    if need > 0.5 * _memory_limit():
+        raise BadInput(
+            f"a chunk of {ev.batch_size} plans would hold about {need / 2**30:.1f} GiB "
+            f"(half this machine's memory is {0.5 * _memory_limit() / 2**30:.1f} GiB); "
+            "lower --batch-size or raise --record-every"
+        )
+    fingerprint = _fingerprint(scn, placements, ev.batch_size, record_every)
+    plans = []
+    out = Path(args.out) if args.out else None
+    if args.resume and out.exists():
+        try:
+            previous = json.loads(out.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise BadInput(f"{out}: cannot resume from it: {err}") from None
+        if previous.get("fingerprint") != fingerprint:
+            raise BadInput(
+                f"{out}: was written for another scenario, placements or batch size "
+                f"(fingerprint {previous.get('fingerprint')} != {fingerprint}); remove it or drop --resume"
+            )
+        plans = previous["plans"]
+    parts = Path(str(args.trajectories) + ".parts") if args.trajectories else None
+    if parts and not args.resume and parts.exists():
+        shutil.rmtree(parts)
+    t0 = time.perf_counter()
+    bar = tqdm(total=n, initial=len(plans), unit="plan", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
+
+    def document(done):
+        summary = summarize(plans)
+        return {
+            "scenario": scn.name,
+            "scenario_file": str(path),
+            "n_plans": n,
+            "complete": done,
+            "fingerprint": fingerprint,
+            "batch_size": ev.batch_size,
+            "sim_seconds": ev.simulated_seconds,
+            "summary": summary,
+            "plans": plans,
+        }
+
+    for lo in range(len(plans) - len(plans) % ev.batch_size, n, ev.batch_size):
+        metrics, records = ev.chunk(placements[lo : lo + ev.batch_size])
+        for i, m in enumerate(metrics):
+            m["index"] = lo + i
+        plans = plans[:lo] + [{"index": m.pop("index"), **m} for m in metrics]
+        if parts is not None:
+            parts.mkdir(parents=True, exist_ok=True)
+            buf = io.BytesIO()
+            np.savez(buf, positions=records.positions, time=records.time, masses=records.masses)
+            atomic_write(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
+        if out is not None:
+            atomic_write(out, json.dumps(_json_clean(document(False)), indent=1))
+        bar.set_postfix(success=f"{summarize(plans)['success_rate']:.2f}")
+        bar.update(len(metrics))
+    bar.close()
+    wall = time.perf_counter() - t0
+    result = document(True)
+    if out is not None:
+        atomic_write(out, json.dumps(_json_clean(result), indent=1))
+    if args.csv:
+        atomic_write(args.csv, _csv_text(plans))
+    if parts is not None:
+        chunks = sorted(parts.glob("chunk_*.npz"))
+        loaded = [np.load(c) for c in chunks]
+        buf = io.BytesIO()
+        np.savez_compressed(
+            buf,
+            positions=np.concatenate([d["positions"] for d in loaded]),
+            time=loaded[0]["time"],
+            masses=loaded[0]["masses"],
+            placements=placements,
+            success=np.array([p["success"] for p in plans]),
+        )
+        atomic_write(args.trajectories, buf.getvalue())
+        shutil.rmtree(parts)
+    print(f"{scn.name}: {path}")
+    print(_summary_table(result["summary"], wall, ev.simulated_seconds))
+    if ev.compile_s is not None:
+        print(f"compile {ev.compile_s:.1f} s (included)")
+    return EXIT_OK
+
+
+def cmd_check(args):
+    path = _scenario_path(args.scenario)
+    scn = _load_scenario(args.scenario)
+    world = _world(scn, path)
+    print(f"{path}: valid (schema {scn.schema})")
+    print(world.describe())
+    return EXIT_OK
+
+
+def cmd_render(args):
+    from planning import render
+    from planning.evaluate import Evaluator
+
+    path = _scenario_path(args.scenario)
+    scn = _load_scenario(args.scenario)
+    placements = placements_from_args(args, scn)
+    world = _world(scn, path)
+    ev = Evaluator(world, batch_size=min(args.batch_size, placements.shape[0]), record_every=args.record_every)
+    metrics, records = ev.evaluate(placements)
+    from planning.evaluate import PlanRecords
+
+    merged = PlanRecords(records[0].time, np.concatenate([r.positions for r in records]), records[0].masses)
+    try:
+        written = render.render(world, args.out, metrics=metrics, records=merged, placements=placements)
+    except ValueError as err:
+        raise BadInput(f"{args.out}: {err}") from None
+    print(f"wrote {written}")
+    return EXIT_OK
+
+
+# -- parser ----------------------------------------------------------------------------------------
+
+
+def _placement_options(p):
+    p.add_argument("--placements", metavar="FILE", help="placements (n_plans, n_subgoals, 2): .npy, .npz or .json")
+    p.add_argument("--sample", type=int, metavar="N", help="N random placements around the scenario's")
+    p.add_argument("--spread", type=float, default=1.0, metavar="M", help="std (sample) or half range (grid), m")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of --sample")
+    p.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), help="a grid of placements of one subgoal")
+    p.add_argument("--subgoal", type=int, default=0, metavar="I", help="the subgoal --grid moves (default 0)")
+    p.add_argument("--batch-size", type=int, default=256, metavar="B", help="plans per compiled chunk")
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog="physplan",
+        description="Predict what a vehicle really does when it executes a plan (Jimenez, Luciani & Laugier 1993).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    ev = sub.add_parser("evaluate", help="roll out target placements and judge them")
+    ev.add_argument("scenario", nargs="?", help=f"scenario TOML (default: the embedded {DEFAULT_SCENARIO})")
+    _placement_options(ev)
+    ev.add_argument("--out", metavar="FILE", help="results JSON, rewritten atomically after every chunk")
+    ev.add_argument("--csv", metavar="FILE", help="one row per plan")
+    ev.add_argument("--trajectories", metavar="FILE", help="recorded vehicle positions (.npz)")
+    ev.add_argument("--record-every", type=float, metavar="S", help="seconds between recorded frames (default 0.1)")
+    ev.add_argument("--resume", action="store_true", help="continue an interrupted run from --out")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=cmd_evaluate)
+    ck = sub.add_parser("check", help="validate a scenario and describe its world")
+    ck.add_argument("scenario")
+    ck.set_defaults(func=cmd_check)
+    rd = sub.add_parser("render", help="draw the world and its rollouts (PNG, GIF or MP4)")
+    rd.add_argument("scenario", nargs="?")
+    _placement_options(rd)
+    rd.add_argument("--out", required=True, metavar="FILE", help=".png, .pdf, .svg, .gif or .mp4")
+    rd.add_argument("--record-every", type=float, default=0.1, metavar="S", help="seconds between frames")
+    rd.set_defaults(func=cmd_render)
+    return parser
+
+
+def main(argv=None) -> int:
+    from mass_net import parallel
+
+    parallel.use_host_cores()
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except BadInput as err:
+        print(f"physplan: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("physplan: interrupted; results written so far are kept (continue with --resume)", file=sys.stderr)
+        return 130
+    except Exception as err:
+        if os.environ.get("PHYSPLAN_DEBUG"):
+            raise
+        print(
+            f"physplan: internal error: {type(err).__name__}: {err}\n"
+            "(a bug in physplan; rerun with PHYSPLAN_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

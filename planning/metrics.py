@@ -1,0 +1,282 @@
+"""What happened to a plan: metrics accumulated while it runs.
+
+A :class:`Monitor` is sampled every ``sim.sample_steps`` steps (10 ms by
+default) inside the compiled rollout, in the kernel layout (positions
+``(dim, n_masses, *batch)``), and keeps per-rollout accumulators; the target
+switching runs at the same rate. :meth:`Monitor.finalize` turns the
+accumulators into the metrics of each plan:
+
+* ``success``: all subgoals reached in order within the duration, no
+  collision, never outside the channel, not diverged, not tipped over, never
+  off the terrain, no contact overflow;
+* ``subgoals_reached``; ``time_to_goal`` (s, when the last subgoal was
+  reached, or ``None``);
+* ``max_channel_excursion`` (m): how far any hull ball's edge went beyond the
+  channel's half width (distance to the centerline + its radius - half width),
+  ``0`` if never;
+* ``min_obstacle_clearance`` (m): least horizontal gap between a hull ball's
+  edge and a real obstacle's physical radius (``None`` without obstacles);
+  ``collision``: that gap went negative;
+* ``max_tilt_deg``: largest angle of the chassis' up axis from the vertical
+  (3-D); ``tipped_over``: beyond ``vehicle.tip_over_deg``;
+* ``all_wheels_contact_fraction``: fraction of samples with every wheel
+  pressing the ground (3-D);
+* ``path_length`` (m) of the reference point; ``final_distance`` (m) from it
+  to the first subgoal not reached (to the last one once all are);
+* ``diverged`` (a NaN, Inf or runaway position) and ``diverged_at`` (s);
+  ``flags`` (``off_terrain``, ``contact_overflow``);
+* ``failure``: a short reason, empty on success.
+
+:func:`monitor_trajectory` runs the same accumulators over a recorded or
+hand-made trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN, describe_flags
+from planning import targets as targets_lib
+from planning.obstacles import polyline_distance
+
+__all__ = ["METRICS", "Monitor", "monitor_trajectory", "summarize"]
+
+METRICS = (
+    "success",
+    "subgoals_reached",
+    "time_to_goal",
+    "max_channel_excursion",
+    "min_obstacle_clearance",
+    "collision",
+    "max_tilt_deg",
+    "tipped_over",
+    "all_wheels_contact_fraction",
+    "path_length",
+    "final_distance",
+    "diverged",
+    "diverged_at",
+    "flags",
+    "failure",
+)
+
+
+def _mean_rows(x, idx):
+    """Mean of rows ``idx`` (static) of a kernel-layout array, component tuple ``(dim,)`` of ``(*batch)``."""
+    idx = [int(i) for i in np.asarray(idx).ravel()]
+    out = []
+    for c in range(x.shape[0]):
+        total = x[c, idx[0]]
+        for i in idx[1:]:
+            total = total + x[c, i]
+        out.append(total / len(idx))
+    return tuple(out)
+
+
+class Monitor:
+    """The metric accumulators of a world's plans (static configuration)."""
+
+    def __init__(self, world):
+        s = world.scenario
+        self.world = world
+        self.dim = world.dim
+        self.centerline = np.asarray(s.channel.centerline, np.float64)
+        self.half_width = float(s.channel.half_width)
+        self.hull = np.asarray(world.hull)
+        self.hull_radii = np.asarray(world.hull_radii)
+        self.obstacles = world.obstacles
+        self.vehicle = world.vehicle
+        self.contact = world.contact
+        self.targets = world.targets
+        self.sample_dt = s.sim.sample_steps * s.sim.dt
+        self.tip_over_deg = float(s.vehicle.tip_over_deg)
+        self.has_obstacles = bool(np.any(world.obstacles.real))
+
+    # -- kernel -------------------------------------------------------------
+    def reference(self, x):
+        """Reference point, a component tuple of ``(*batch)`` arrays (m)."""
+        return _mean_rows(x, self.vehicle.reference)
+
+    def init(self, x):
+        """Accumulators for kernel-layout start positions ``x`` ``(dim, n, *batch)``."""
+        batch = x.shape[2:]
+        dtype = x.dtype
+        return dict(
+            q=self.targets.init_progress(batch, dtype),
+            reach=-jnp.ones((self.targets.n_subgoals, *batch), jnp.int32),
+            excursion=jnp.zeros(batch, dtype),
+            clearance=jnp.full(batch, jnp.inf, dtype),
+            tilt=jnp.zeros(batch, dtype),
+            contact=jnp.zeros(batch, jnp.int32),
+            path=jnp.zeros(batch, dtype),
+            previous=jnp.stack(self.reference(x)),
+            samples=jnp.zeros((), jnp.int32),
+        )
+
+    def excursion(self, x):
+        """Largest excursion of a hull ball's edge beyond the half width, ``(*batch)`` (m), unclipped."""
+        worst = None
+        for k, i in enumerate(self.hull):
+            d = polyline_distance(x[0, i], x[1, i], self.centerline) + self.hull_radii[k] - self.half_width
+            worst = d if worst is None else jnp.maximum(worst, d)
+        return worst
+
+    def tilt(self, x):
+        """Tilt of the chassis' up axis from the vertical (degrees), ``(*batch)`` (3-D)."""
+        rear, front, right, left = self.vehicle.frame
+        f = tuple(a - b for a, b in zip(_mean_rows(x, front), _mean_rows(x, rear)))
+        lat = tuple(a - b for a, b in zip(_mean_rows(x, left), _mean_rows(x, right)))
+        up = (f[1] * lat[2] - f[2] * lat[1], f[2] * lat[0] - f[0] * lat[2], f[0] * lat[1] - f[1] * lat[0])
+        sq = up[0] ** 2 + up[1] ** 2 + up[2] ** 2
+        norm = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 1.0)
+        return jnp.degrees(jnp.arccos(jnp.clip(up[2] / norm, -1.0, 1.0)))
+
+    def update(self, acc, x, v):
+        """Accumulators after one sample at kernel-layout positions ``x`` and velocities ``v``."""
+        ref = self.reference(x)
+        q = targets_lib.advance_progress(self.targets, acc["q"], ref[:2])
+        index = acc["samples"]
+        reach = jnp.where((acc["reach"] < 0) & (q >= 0.5), index, acc["reach"])
+        out = dict(acc, q=q, reach=reach, samples=index + 1)
+        out["excursion"] = jnp.maximum(acc["excursion"], jnp.maximum(self.excursion(x), 0.0))
+        if self.has_obstacles:
+            out["clearance"] = jnp.minimum(acc["clearance"], self.obstacles.clearance(x[:2, self.hull]))
+        if self.dim == 3:
+            out["tilt"] = jnp.maximum(acc["tilt"], self.tilt(x))
+            touching = self.contact.in_contact(x, v)
+            all_in = touching[0]
+            for k in range(1, touching.shape[0]):
+                all_in = all_in & touching[k]
+            out["contact"] = acc["contact"] + all_in.astype(jnp.int32)
+        step = [a - b for a, b in zip(ref, acc["previous"])]
+        sq = sum(s * s for s in step)
+        out["path"] = acc["path"] + jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+        out["previous"] = jnp.stack(ref)
+        return out
+
+    # -- host ---------------------------------------------------------------
+    def finalize(self, acc, final_x, first_bad_step, flags, dt):
+        """Metrics per plan (a list of dicts) from the accumulators and the final state (batch axis last)."""
+        acc = jax.tree_util.tree_map(np.asarray, acc)
+        final_x = np.asarray(final_x, np.float64)
+        bad = np.asarray(first_bad_step).reshape(-1)
+        flags = np.asarray(flags).reshape(-1)
+        n_plans = bad.shape[0]
+        samples = max(int(acc["samples"]), 1)
+        goals = self.targets.subgoals
+        ref = np.stack([np.mean(final_x[c][self.vehicle.reference], axis=0) for c in range(2)])
+        out = []
+        for p in range(n_plans):
+            reach = acc["reach"][:, p]
+            reached = int(np.sum(reach >= 0))
+            all_reached = reached == goals.shape[0]
+            time_to_goal = float((reach[-1] + 1) * self.sample_dt) if all_reached else None
+            nxt = min(reached, goals.shape[0] - 1)
+            final_distance = float(np.hypot(*(ref[:, p] - goals[nxt])))
+            excursion = float(acc["excursion"][p])
+            clearance = float(acc["clearance"][p]) if self.has_obstacles else None
+            diverged = bool(bad[p] >= 0)
+            tilt = float(acc["tilt"][p]) if self.dim == 3 else None
+            tipped = bool(tilt is not None and tilt > self.tip_over_deg)
+            collision = bool(clearance is not None and clearance < 0.0)
+            fraction = float(acc["contact"][p]) / samples if self.dim == 3 else None
+            m = dict(
+                subgoals_reached=reached,
+                time_to_goal=time_to_goal,
+                max_channel_excursion=excursion,
+                min_obstacle_clearance=clearance,
+                collision=collision,
+                max_tilt_deg=tilt,
+                tipped_over=tipped,
+                all_wheels_contact_fraction=fraction,
+                path_length=float(acc["path"][p]),
+                final_distance=final_distance,
+                diverged=diverged,
+                diverged_at=float(bad[p] * dt) if diverged else None,
+                flags=describe_flags(int(flags[p])),
+            )
+            m["failure"] = _failure(m, goals.shape[0], int(flags[p]))
+            m["success"] = m["failure"] == ""
+            if diverged:  # the accumulators are not to be trusted past a NaN
+                for key in ("max_channel_excursion", "min_obstacle_clearance", "max_tilt_deg", "path_length"):
+                    if m[key] is not None and not math.isfinite(m[key]):
+                        m[key] = None
+                if not math.isfinite(final_distance):
+                    m["final_distance"] = None
+            out.append(m)
+        return out
+
+
+def _failure(m, n_subgoals, flags):
+    """Why a plan failed (the first reason in order of gravity), or ``""``."""
+    if m["diverged"]:
+        return f"diverged at t = {m['diverged_at']:.3f} s"
+    if m["tipped_over"]:
+        return f"tipped over ({m['max_tilt_deg']:.0f} deg)"
+    if m["collision"]:
+        return f"collision (clearance {m['min_obstacle_clearance']:.3f} m)"
+    if m["max_channel_excursion"] > 0:
+        return f"left the channel by {m['max_channel_excursion']:.3f} m"
+    if flags & FLAG_OFF_TERRAIN:
+        return "left the terrain"
+    if flags & FLAG_CONTACT_OVERFLOW:
+        return "contact overflow (more touching balls than candidates): results unreliable"
+    if m["subgoals_reached"] < n_subgoals:
+        return (
+            f"stopped short: reached {m['subgoals_reached']} of {n_subgoals} subgoals, "
+            f"{m['final_distance']:.2f} m from the next"
+        )
+    return ""
+
+
+def monitor_trajectory(world, positions, velocities=None):
+    """Metrics of a recorded or hand-made trajectory, sampled at the scenario's sample rate.
+
+    Args:
+      world: the :class:`~planning.world.World`.
+      positions: ``(n_samples, n_masses, dim)`` or ``(batch, n_samples, n_masses, dim)`` (m), one row per sample.
+      velocities: same shape (m/s), for the contact test (default: finite differences).
+
+    Returns:
+      a list of metric dicts, one per trajectory.
+    """
+    mon = Monitor(world)
+    x = jnp.asarray(positions, world.dtype)
+    if x.ndim == 3:
+        x = x[None]
+    dt = mon.sample_dt
+    v = jnp.asarray(velocities, x.dtype) if velocities is not None else jnp.diff(x, axis=1, prepend=x[:, :1]) / dt
+    xs = jnp.transpose(x, (1, 3, 2, 0))  # (samples, dim, n, batch)
+    vs = jnp.transpose(v if v.ndim == 4 else v[None], (1, 3, 2, 0))
+    acc = mon.init(xs[0])
+    acc = lax.scan(lambda a, xv: (mon.update(a, xv[0], xv[1]), None), acc, (xs, vs))[0]
+    batch = xs.shape[-1]
+    return mon.finalize(acc, xs[-1], -np.ones(batch, np.int32), np.zeros(batch, np.int32), world.dt)
+
+
+def summarize(plans):
+    """Summary of a list of plan metrics: rates, medians, counts."""
+    n = len(plans)
+    if n == 0:
+        return {"n_plans": 0}
+    ok = [p for p in plans if p["success"]]
+    times = [p["time_to_goal"] for p in ok if p["time_to_goal"] is not None]
+    reasons = {}
+    for p in plans:
+        if not p["success"]:
+            key = p["failure"].split(" (")[0].split(":")[0].split(" at ")[0].split(" by ")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    return {
+        "n_plans": n,
+        "success_rate": len(ok) / n,
+        "n_success": len(ok),
+        "median_time_to_goal": float(np.median(times)) if times else None,
+        "mean_subgoals_reached": float(np.mean([p["subgoals_reached"] for p in plans])),
+        "collision_rate": float(np.mean([p["collision"] for p in plans])),
+        "diverged": int(sum(p["diverged"] for p in plans)),
+        "failures": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+    }

@@ -1,0 +1,225 @@
+"""Generalized obstacles Phi(T ⊕ C): the channel's borders and the real obstacles as balls.
+
+The paper (section 4) delimits the safe channel C by a set of real or
+fictitious obstacles, each an agglomerate of balls "whose interaction areas
+include a safety distance". Here:
+
+* the channel's borders are fictitious balls of radius ``rho`` placed along
+  the offset curve of the centerline at ``half_width + rho`` (the balls' edge
+  is the border), end caps included, ``rho`` apart;
+* each real obstacle is one ball of its footprint radius;
+* a vehicle ball of radius ``r`` (every vehicle mass with ``r > 0``: its hull)
+  is repelled by obstacle ball ``j`` through the buttress (BUT) law at the
+  contact distance ``l_c = r + rho_j + safety_distance``, measured in the
+  horizontal plane (obstacles are vertical columns; in 3-D the terrain and the
+  rocks carry the vertical contact).
+
+The obstacle balls are static, so they go into a :class:`~mass_net.contacts.ContactGrid`
+built once; each hull ball gathers a fixed number of candidates per step.
+
+Geometry helpers (:func:`polyline_distance`, :func:`border_balls`) are exact
+and shared by the metrics.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from mass_net import laws
+from mass_net import network as network_lib
+from mass_net.contacts import ContactGrid
+from mass_net.integrate import FLAG_CONTACT_OVERFLOW
+
+__all__ = ["GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]
+
+
+def polyline_distance_np(points, polyline):
+    """Distance (m) from ``points`` ``(..., 2)`` to a polyline ``(k, 2)`` (numpy, float64)."""
+    p = np.asarray(points, np.float64)[..., None, :]
+    a = np.asarray(polyline, np.float64)[:-1]
+    ab = np.asarray(polyline, np.float64)[1:] - a
+    t = np.clip(np.sum((p - a) * ab, -1) / np.sum(ab * ab, -1), 0.0, 1.0)
+    return np.min(np.linalg.norm(p - a - t[..., None] * ab, axis=-1), axis=-1)
+
+
+def polyline_distance(x, y, polyline):
+    """Distance (m) from points ``(x, y)`` (arrays of any shape) to a polyline ``(k, 2)``.
+
+    Segments are unrolled (a polyline has a handful), and the norm is safe at
+    zero so gradients stay finite on the centerline.
+    """
+    poly = np.asarray(polyline, np.float64)
+    best = None
+    for (ax, ay), (bx, by) in itertools.pairwise(poly):
+        ux, uy = bx - ax, by - ay
+        t = jnp.clip(((x - ax) * ux + (y - ay) * uy) / (ux * ux + uy * uy), 0.0, 1.0)
+        dx, dy = x - ax - t * ux, y - ay - t * uy
+        d2 = dx * dx + dy * dy
+        best = d2 if best is None else jnp.minimum(best, d2)
+    safe = jnp.where(best > 0, best, 1.0)
+    return jnp.where(best > 0, jnp.sqrt(safe), 0.0)
+
+
+def border_balls(centerline, half_width, ball_radius):
+    """Centres ``(n, 2)`` of the fictitious border balls of a channel (m).
+
+    The border of the channel is the set of points at ``half_width`` from the
+    centerline; the balls' centres lie at ``half_width + ball_radius`` (so the
+    balls' edge is the border), sampled ``ball_radius`` apart along every
+    segment's two offset lines and around every vertex (the corners' outer
+    arcs and the end caps), keeping only the points at least that far from
+    the whole centerline.
+    """
+    poly = np.asarray(centerline, np.float64)
+    rho = float(ball_radius)
+    offset = float(half_width) + rho
+    points = []
+    for a, b in itertools.pairwise(poly):
+        ab = b - a
+        length = float(np.linalg.norm(ab))
+        t = np.linspace(0.0, 1.0, max(2, math.ceil(length / rho) + 1))
+        normal = np.array([-ab[1], ab[0]]) / length
+        line = a + t[:, None] * ab
+        points += [line + offset * normal, line - offset * normal]
+    n_arc = max(8, math.ceil(2 * math.pi * offset / rho))
+    angle = np.linspace(0.0, 2 * math.pi, n_arc, endpoint=False)
+    ring = offset * np.stack([np.cos(angle), np.sin(angle)], 1)
+    points += [vertex + ring for vertex in poly]
+    points = np.concatenate(points)
+    keep = polyline_distance_np(points, poly) >= offset - 1e-9 * max(1.0, offset)
+    points = points[keep]
+    # drop near-duplicates where a segment's line meets a vertex's arc
+    kept = []
+    for p in points:
+        if not kept or np.min(np.linalg.norm(np.asarray(kept) - p, axis=1)) > 0.5 * rho:
+            kept.append(p)
+    return np.asarray(kept)
+
+
+class GeneralizedObstacles:
+    """A force hook: the vehicle's hull balls against the generalized obstacles.
+
+    Args:
+      centers: ``(n, 2)`` obstacle ball centres in ``(x, y)`` (m).
+      radii: ``(n,)`` their physical radii (m).
+      real: ``(n,)`` bool, real obstacles (``False``: fictitious channel borders).
+      masses: ``(n_hull,)`` indices of the vehicle's hull masses.
+      hull_radii: ``(n_hull,)`` their radii (m).
+      safety_distance: added to every contact distance (m).
+      stiffness, damping: of the buttress law (N/m, N*s/m).
+      smooth, smoothing: the smooth law variant for gradients (m).
+      dim: 2 or 3 (in 3-D the force is horizontal).
+      capacity: candidates per grid cell (default: what the densest cell needs).
+      max_touching: obstacle balls one hull ball may press at once, for the stability check.
+    """
+
+    def __init__(
+        self,
+        centers,
+        radii,
+        real,
+        masses,
+        hull_radii,
+        *,
+        safety_distance=0.2,
+        stiffness=2.0e4,
+        damping=200.0,
+        smooth=False,
+        smoothing=1e-3,
+        dim=2,
+        capacity=None,
+        cell_size=None,
+        max_touching=3,
+    ):
+        centers = np.asarray(centers, np.float64).reshape(-1, 2)
+        self.centers = centers
+        self.radii = np.broadcast_to(np.asarray(radii, np.float64), (centers.shape[0],)).copy()
+        self.real = np.broadcast_to(np.asarray(real, bool), (centers.shape[0],)).copy()
+        self.masses = np.asarray(masses, np.int32).ravel()
+        self.hull_radii = np.broadcast_to(np.asarray(hull_radii, np.float64), self.masses.shape).copy()
+        if self.masses.size == 0:
+            raise ValueError("the vehicle has no hull balls (masses with a radius) for the obstacles to act on")
+        self.safety_distance = float(safety_distance)
+        self.stiffness = float(stiffness)
+        self.damping = float(damping)
+        self.smooth = bool(smooth)
+        self.smoothing = float(smoothing)
+        self.dim = int(dim)
+        self.max_touching = int(max_touching)
+        reach = float(self.hull_radii.max()) + self.safety_distance
+        if cell_size is None:
+            cell_size = max(0.05, 0.5 * float(np.median(self.radii))) if centers.size else 1.0
+        self.grid = None
+        if centers.shape[0]:
+            flat = np.concatenate([centers, np.zeros((centers.shape[0], 1))], axis=1)
+            self.grid = ContactGrid(flat, self.radii, reach, cell_size=cell_size, capacity=capacity)
+
+    @property
+    def n_balls(self) -> int:
+        return int(self.centers.shape[0])
+
+    def stability_terms(self, n_masses):
+        """``(extra_stiffness, extra_damping)`` per mass (N/m, N*s/m) for the stability check."""
+        k = np.zeros(n_masses)
+        z = np.zeros(n_masses)
+        np.add.at(k, self.masses, self.max_touching * self.stiffness)
+        np.add.at(z, self.masses, self.max_touching * self.damping)
+        return k, z
+
+    def _forces(self, x, v):
+        """Force on each hull ball ``(2, n_hull, *batch)`` and flags, from kernel-layout ``x``, ``v``."""
+        grid = self.grid
+        xw = jnp.take(x, self.masses, axis=1)[:2]
+        vw = jnp.take(v, self.masses, axis=1)[:2]
+        cells, _ = grid.cells(xw)
+        cand = jnp.take(jnp.asarray(grid.table), cells, axis=0)  # (H, *b, C)
+        over = jnp.take(jnp.asarray(grid.overflow), cells, axis=0)
+        flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
+        centers = jnp.asarray(grid.padded_centers()[:, :2].T, x.dtype)  # (2, n + 1)
+        radii = jnp.asarray(grid.padded_radii(), x.dtype)
+        near = jnp.moveaxis(cand, -1, 0)  # (C, H, *b)
+        pc = jnp.take(centers, near, axis=1)
+        rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
+        distance = jnp.take(radii, near) + rw[None] + self.safety_distance
+        d = (pc[0] - xw[0][None], pc[1] - xw[1][None])  # from the hull ball to the obstacle ball
+        dv = (-jnp.broadcast_to(vw[0][None], pc.shape[1:]), -jnp.broadcast_to(vw[1][None], pc.shape[1:]))
+        g, _, u = laws._buttress_magnitude(
+            d, dv, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
+        )
+        fx, fy = -g * u[0], -g * u[1]  # pushes the hull ball away
+        total_x, total_y = fx[0], fy[0]
+        for k in range(1, fx.shape[0]):
+            total_x, total_y = total_x + fx[k], total_y + fy[k]
+        return (total_x, total_y), flags
+
+    def __call__(self, x, v, params_k, step):
+        """The force hook: ``(force (dim, n, *batch), flags)`` in the kernel layout."""
+        del params_k, step
+        if self.grid is None:
+            return jnp.zeros_like(x), jnp.zeros(x.shape[2:], jnp.int32)
+        (fx, fy), flags = self._forces(x, v)
+        rows = [fx, fy] + [jnp.zeros_like(fx)] * (x.shape[0] - 2)
+        on_hull = jnp.stack(rows)
+        return network_lib.row_scatter(self.masses, x.shape[1])(on_hull), flags
+
+    # -- measurements (exact, numpy or jnp) ----------------------------------
+    def clearance(self, xy, hull_radii=None):
+        """Least horizontal clearance (m) of hull balls ``xy`` ``(2, n_hull, *batch)`` to the real
+        obstacles' physical radius, per rollout ``(*batch)``; ``+inf`` without real obstacles."""
+        real = np.flatnonzero(self.real)
+        rw = self.hull_radii if hull_radii is None else np.asarray(hull_radii)
+        rw = jnp.asarray(rw, xy.dtype).reshape((-1,) + (1,) * (xy.ndim - 2))
+        best = jnp.full(xy.shape[2:], jnp.inf, xy.dtype)
+        for j in real:
+            cx, cy = self.centers[j]
+            dx, dy = xy[0] - cx, xy[1] - cy
+            d2 = dx * dx + dy * dy
+            dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+            gap = dist - rw - self.radii[j]
+            for k in range(gap.shape[0]):
+                best = jnp.minimum(best, gap[k])
+        return best

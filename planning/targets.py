@@ -1,0 +1,125 @@
+"""Physical targets Phi(g_i): one attractive punctual mass per subgoal.
+
+Each subgoal ``g_i`` of the plan gets a fixed target mass at its placement
+``p_i`` (the decision variable). The active target pulls the vehicle's
+reference point through the saturated attraction law
+(:func:`mass_net.laws.attraction`)
+
+    F = s(k |p - x_ref|) u - z v_ref,    s(f) = min(f, F_max)  (smooth: F_max tanh(f / F_max))
+
+shared equally by the vehicle's pull masses. In 3-D the target pulls in the
+horizontal plane: its height follows the vehicle.
+
+Switching: the next target takes over when the current subgoal is reached
+(the reference point within the subgoal's tolerance of the subgoal's
+position, not of the target's placement). Progress is a vector ``q`` (one
+entry per subgoal, in ``[0, 1]``) updated at every sample
+
+    q_i <- max(q_i, q_(i-1) * h((tol_i - |x_ref - g_i|) / w)),   q_(-1) = 1
+
+with ``h`` the unit step (exact) or the logistic sigmoid (soft, width ``w``
+metres, for gradients). The pull is the mixture ``sum_i a_i F_i`` of the
+targets' forces with ``a_i = q_(i-1) (1 - q_i)`` for all but the last,
+``a_last = q_(n-2)``, normalised to sum to one: with exact switching exactly
+one target pulls, the first not yet reached (the last one once all are
+reached, so the vehicle stops at it).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mass_net import laws
+
+__all__ = ["TargetLaw", "advance_progress", "mixture", "pull_force"]
+
+
+class TargetLaw:
+    """Static configuration of the physical targets of a plan.
+
+    Args:
+      subgoals: ``(n_subgoals, 2)`` subgoal positions (m).
+      tolerances: ``(n_subgoals,)`` reach radius of each (m).
+      stiffness: attraction stiffness ``k`` (N/m).
+      max_force: saturation ``F_max`` (N).
+      damping: ``z`` (N*s/m) on the vehicle's reference velocity.
+      smooth: smooth saturation and soft switching.
+      switching_width: ``w`` of the soft switching (m).
+    """
+
+    def __init__(self, subgoals, tolerances, *, stiffness, max_force, damping, smooth=False, switching_width=0.1):
+        self.subgoals = np.asarray(subgoals, np.float64).reshape(-1, 2)
+        self.tolerances = np.broadcast_to(np.asarray(tolerances, np.float64), (self.subgoals.shape[0],)).copy()
+        self.stiffness = float(stiffness)
+        self.max_force = float(max_force)
+        self.damping = float(damping)
+        self.smooth = bool(smooth)
+        self.switching_width = float(switching_width)
+
+    @property
+    def n_subgoals(self) -> int:
+        return int(self.subgoals.shape[0])
+
+    def init_progress(self, batch_shape, dtype):
+        """``q`` at the start: ``(n_subgoals, *batch)`` zeros."""
+        return jnp.zeros((self.n_subgoals, *batch_shape), dtype)
+
+
+def advance_progress(law: TargetLaw, q, ref_xy):
+    """Update the progress ``q`` ``(n_subgoals, *batch)`` from the reference ``(x, y)`` tuple."""
+    x, y = ref_xy
+    previous = jnp.ones_like(q[0])
+    rows = []
+    for i in range(law.n_subgoals):
+        gx, gy = law.subgoals[i]
+        d2 = (x - gx) ** 2 + (y - gy) ** 2
+        dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+        margin = law.tolerances[i] - dist
+        if law.smooth:
+            inside = jax.nn.sigmoid(margin / law.switching_width)
+        else:
+            inside = (margin > 0).astype(q.dtype)
+        now = jnp.maximum(q[i], previous * inside)
+        rows.append(now)
+        previous = now
+    return jnp.stack(rows)
+
+
+def mixture(q):
+    """Weights ``a`` ``(n_subgoals, *batch)`` of the targets' pulls, summing to one."""
+    n = q.shape[0]
+    ones = jnp.ones_like(q[0])
+    weights = []
+    for i in range(n):
+        before = ones if i == 0 else q[i - 1]
+        weights.append(before if i == n - 1 else before * (1.0 - q[i]))
+    total = weights[0]
+    for w in weights[1:]:
+        total = total + w
+    total = jnp.maximum(total, 1e-12)
+    return [w / total for w in weights]
+
+
+def pull_force(law: TargetLaw, placements, weights, ref_xy, vel_xy):
+    """Horizontal pull ``(fx, fy)`` on the reference point (N).
+
+    Args:
+      placements: ``(n_subgoals, 2, *batch)`` target positions (m).
+      weights: the :func:`mixture` weights, a list of ``(*batch)`` arrays.
+      ref_xy, vel_xy: ``(x, y)`` of the reference point (m) and its velocity (m/s).
+    """
+    fx = jnp.zeros_like(ref_xy[0])
+    fy = jnp.zeros_like(ref_xy[0])
+    for i in range(law.n_subgoals):
+        d = (placements[i, 0] - ref_xy[0], placements[i, 1] - ref_xy[1])
+        r, u = laws._direction(d)
+        pull = law.stiffness * r
+        if law.smooth:
+            pull = law.max_force * jnp.tanh(pull / law.max_force)
+        else:
+            pull = jnp.minimum(pull, law.max_force)
+        fx = fx + weights[i] * pull * u[0]
+        fy = fy + weights[i] * pull * u[1]
+    return fx - law.damping * vel_xy[0], fy - law.damping * vel_xy[1]

@@ -1,0 +1,164 @@
+"""Scenario files, good and bad, shared by the scenario and CLI tests.
+
+``GOOD_2D`` (a train in a corridor) and ``GOOD_3D`` (a rover6 on generated
+hills) are valid and self-contained. ``BAD`` lists ``(case_name, toml_text,
+expected)``: one mistake per file, each text complete on its own; loading it
+raises :class:`planning.scenario.ScenarioError` with a problem whose key
+contains ``expected`` (for whole-file problems, key ``""``, whose message
+contains it). No case needs a file to exist: the files some of them name
+(``missing.obj``, ``missing.npy``, ...) are intentionally absent, so those
+cases may also report the missing file next to their own mistake.
+"""
+
+GOOD_2D = """\
+schema = 1
+name = "corridor-train"
+dim = 2
+
+[sim]
+dt = 0.001
+duration = 20.0
+
+[vehicle]
+kind = "train"
+start = [0.0, 0.0]
+heading = 0.0
+
+[channel]
+centerline = [[0.0, 0.0], [10.0, 0.0], [14.0, 4.0]]
+half_width = 1.2
+safety_distance = 0.2
+
+[[obstacles]]
+center = [5.0, 0.3]
+radius = 0.5
+
+[[subgoals]]
+position = [10.0, 0.0]
+tolerance = 0.6
+
+[[subgoals]]
+position = [14.0, 4.0]
+
+[targets]
+stiffness = 40.0
+max_force = 120.0
+
+[tune]
+method = "adam"
+starts = 8
+iters = 20
+"""
+
+GOOD_3D = """\
+schema = 1
+name = "hills-rover"
+dim = 3
+
+[sim]
+dt = 0.001
+duration = 10.0
+settle = 0.5
+
+[vehicle]
+kind = "rover6"
+start = [-6.0, 0.0]
+
+[terrain]
+source = "hills"
+size = [16.0, 8.0]
+height = 0.3
+seed = 2
+
+[channel]
+centerline = [[-6.0, 0.0], [6.0, 0.0]]
+half_width = 1.5
+
+[[subgoals]]
+position = [6.0, 0.0]
+"""
+
+
+def _edit(text, old, new):
+    """``text`` with the one occurrence of ``old`` replaced by ``new``."""
+    assert text.count(old) == 1, f"{old!r} occurs {text.count(old)} times"
+    return text.replace(old, new)
+
+
+_2D, _3D = GOOD_2D, GOOD_3D
+_SIM_2D = "[sim]\ndt = 0.001\nduration = 20.0\n"
+_TERRAIN_3D = '[terrain]\nsource = "hills"\nsize = [16.0, 8.0]\nheight = 0.3\nseed = 2\n'
+
+BAD = [
+    ("missing_schema", _edit(_2D, "schema = 1\n", ""), "schema"),
+    ("schema_2", _edit(_2D, "schema = 1", "schema = 2"), "schema"),
+    ("schema_string", _edit(_2D, "schema = 1", 'schema = "1"'), "schema"),
+    ("empty_name", _edit(_2D, 'name = "corridor-train"', 'name = ""'), "name"),
+    ("dim_4", _edit(_2D, "dim = 2", "dim = 4"), "dim"),
+    ("unknown_top_level_key", _edit(_2D, "dim = 2\n", "dim = 2\nnmae = 'x'\n"), "nmae"),
+    ("misspelled_key", _edit(_2D, "half_width = 1.2", "half_widht = 1.2"), "channel.half_widht"),
+    ("string_for_number", _edit(_2D, "half_width = 1.2", 'half_width = "1.2"'), "channel.half_width"),
+    ("bool_for_number", _edit(_2D, "dt = 0.001", "dt = true"), "sim.dt"),
+    ("float_for_integer", _edit(_2D, "starts = 8", "starts = 8.5"), "tune.starts"),
+    ("negative_half_width", _edit(_2D, "half_width = 1.2", "half_width = -1.2"), "channel.half_width"),
+    ("nan_dt", _edit(_2D, "dt = 0.001", "dt = nan"), "sim.dt"),
+    ("dt_not_below_duration", _edit(_2D, _SIM_2D, "[sim]\ndt = 30.0\nduration = 20.0\n"), "sim.dt"),
+    ("too_many_steps", _edit(_2D, _SIM_2D, "[sim]\ndt = 1e-6\nduration = 20.0\n"), "sim.duration"),
+    ("zero_sample_every", _edit(_2D, "duration = 20.0\n", "duration = 20.0\nsample_every = 0\n"), "sim.sample_every"),
+    ("unknown_precision", _edit(_2D, "duration = 20.0\n", 'duration = 20.0\nprecision = "float16"\n'), "sim.precision"),
+    ("placements_count", _edit(_2D, "max_force = 120.0\n", "placements = [[10.0, 0.5]]\n"), "targets.placements"),
+    ("terrain_in_2d", _edit(_2D, "[channel]", _TERRAIN_3D + "\n[channel]"), "terrain"),
+    ("rover6_in_2d", _edit(_2D, 'kind = "train"', 'kind = "rover6"'), "vehicle.kind"),
+    ("train_in_3d", _edit(_3D, 'kind = "rover6"', 'kind = "train"'), "vehicle.kind"),
+    ("3d_without_terrain", _edit(_3D, _TERRAIN_3D, ""), "terrain"),
+    ("unknown_vehicle_kind", _edit(_3D, 'kind = "rover6"', 'kind = "rover8"'), "vehicle.kind"),
+    ("unknown_terrain_source", _edit(_3D, 'source = "hills"', 'source = "lunar"'), "terrain.source"),
+    ("mesh_without_file", _edit(_3D, 'source = "hills"', 'source = "mesh"'), "terrain.file"),
+    ("missing_file", _edit(_3D, 'source = "hills"', 'source = "mesh"\nfile = "missing.obj"'), "terrain.file"),
+    (
+        "mesh_meshing_direct",
+        _edit(_3D, 'source = "hills"', 'source = "mesh"\nfile = "missing.obj"\nmeshing = "direct"'),
+        "terrain.meshing",
+    ),
+    (
+        "heightfield_npy_without_spacing",
+        _edit(_3D, 'source = "hills"', 'source = "heightfield"\nfile = "missing.npy"'),
+        "terrain.spacing",
+    ),
+    (
+        "heightfield_wrong_suffix",
+        _edit(_3D, 'source = "hills"', 'source = "heightfield"\nfile = "site.png"'),
+        "terrain.file",
+    ),
+    (
+        "rock_radius_min_above_max",
+        _edit(_3D, "seed = 2\n", "seed = 2\nrock_radius = [0.5, 0.2]\n"),
+        "terrain.rock_radius",
+    ),
+    ("start_outside_channel", _edit(_2D, "start = [0.0, 0.0]", "start = [5.0, 3.0]"), "vehicle.start"),
+    ("subgoal_outside_channel", _edit(_2D, "position = [14.0, 4.0]", "position = [14.0, 8.0]"), "subgoals[1].position"),
+    (
+        "centerline_one_point",
+        _edit(_2D, "centerline = [[0.0, 0.0], [10.0, 0.0], [14.0, 4.0]]", "centerline = [[0.0, 0.0]]"),
+        "channel.centerline",
+    ),
+    (
+        "repeated_centerline_point",
+        _edit(_2D, "[[0.0, 0.0], [10.0, 0.0], [14.0, 4.0]]", "[[0.0, 0.0], [0.0, 0.0], [14.0, 4.0]]"),
+        "channel.centerline[1]",
+    ),
+    ("vector_of_3_numbers", _edit(_2D, "center = [5.0, 0.3]", "center = [5.0, 0.3, 0.0]"), "obstacles[0].center"),
+    ("negative_obstacle_radius", _edit(_2D, "radius = 0.5", "radius = -0.5"), "obstacles[0].radius"),
+    ("missing_vehicle_start", _edit(_2D, "start = [0.0, 0.0]\n", ""), "vehicle.start"),
+    ("tip_over_above_180", _edit(_2D, "heading = 0.0", "tip_over_deg = 200.0"), "vehicle.tip_over_deg"),
+    ("unknown_vehicle_param", _edit(_2D, "heading = 0.0", "n_cart = 3"), "vehicle.n_cart"),
+    ("float_vehicle_count", _edit(_2D, "heading = 0.0", "n_carts = 2.5"), "vehicle.n_carts"),
+    ("rigid6_locked", _edit(_3D, 'kind = "rover6"', 'kind = "rigid6"\nlocked = false'), "vehicle.locked"),
+    ("unknown_table", _edit(_2D, "[sim]", "[simulation]"), "simulation"),
+    ("vehicle_array_of_tables", _edit(_2D, "[vehicle]", "[[vehicle]]"), "vehicle"),
+    ("obstacles_as_table", _edit(_2D, "[[obstacles]]", "[obstacles]"), "obstacles"),
+    ("no_subgoals", _edit(_3D, "[[subgoals]]\nposition = [6.0, 0.0]\n", ""), "subgoals"),
+    ("zero_subgoal_tolerance", _edit(_2D, "tolerance = 0.6", "tolerance = 0.0"), "subgoals[0].tolerance"),
+    ("unknown_tune_method", _edit(_2D, 'method = "adam"', 'method = "sgd"'), "tune.method"),
+    ("toml_syntax_error", _edit(_2D, "dim = 2", "dim = "), "line 3"),
+]

@@ -1,0 +1,143 @@
+"""Planning: generalized obstacles, physical targets, batch evaluation of the corridor experiment."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from planning import obstacles, scenario, targets
+from planning.evaluate import Evaluator
+from planning.world import WorldError, build_world
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def shortened(scn, duration):
+    return dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=duration))
+
+
+@pytest.fixture(scope="module")
+def corridor():
+    return scenario.load(EXAMPLES / "corridor_train.toml")
+
+
+@pytest.fixture(scope="module")
+def corridor_world(corridor):
+    return build_world(corridor)
+
+
+# -- geometry -------------------------------------------------------------------------------------
+
+
+def test_border_balls_lie_on_the_offset_curve_and_close_it():
+    line = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0]])
+    half_width, rho = 1.0, 0.2
+    c = obstacles.border_balls(line, half_width, rho)
+    d = obstacles.polyline_distance_np(c, line)
+    np.testing.assert_allclose(d, half_width + rho, atol=1e-9)  # the balls' edge is the border
+    # every point of the offset curve lies inside a border ball: the wall has no hole
+    t = np.linspace(0, 2 * np.pi, 2000)
+    ring = (half_width + rho) * np.stack([np.cos(t), np.sin(t)], 1)
+    probes = np.concatenate([line[0] + ring, line[-1] + ring, line[1] + ring])
+    probes = probes[obstacles.polyline_distance_np(probes, line) >= half_width + rho - 1e-9]
+    gaps = np.min(np.linalg.norm(probes[:, None] - c[None], axis=-1), axis=1)
+    assert gaps.max() < rho
+
+
+def test_polyline_distance_matches_numpy_and_has_finite_gradients():
+    import jax
+
+    line = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    pts = np.random.default_rng(0).uniform(-1, 3, size=(50, 2))
+    got = obstacles.polyline_distance(jnp.asarray(pts[:, 0]), jnp.asarray(pts[:, 1]), line)
+    np.testing.assert_allclose(got, obstacles.polyline_distance_np(pts, line), rtol=1e-6, atol=1e-6)
+    g = jax.grad(lambda x: obstacles.polyline_distance(x, 0.0, line))(1.0)  # on the centerline
+    assert np.isfinite(g)
+
+
+def test_target_switching_hard_and_soft():
+    law = targets.TargetLaw([[0.0, 0.0], [5.0, 0.0]], [0.5, 0.5], stiffness=10.0, max_force=5.0, damping=0.0)
+    q = law.init_progress((3,), jnp.float32)
+    # reference points: at g1, near g1, at g2 (before g1: g2 cannot be reached out of order)
+    ref = (jnp.array([0.1, 0.9, 5.0]), jnp.array([0.0, 0.0, 0.0]))
+    q = targets.advance_progress(law, q, ref)
+    np.testing.assert_array_equal(np.asarray(q), [[1, 0, 0], [0, 0, 0]])
+    w = targets.mixture(q)
+    np.testing.assert_array_equal(np.asarray(w[0]), [0, 1, 1])  # the next target takes over once g1 is reached
+    np.testing.assert_array_equal(np.asarray(w[1]), [1, 0, 0])
+    # the pull saturates at max_force and points at the active target
+    placements = jnp.asarray(np.broadcast_to(np.array([[0.0, 0.0], [5.0, 0.0]])[..., None], (2, 2, 3)))
+    fx, fy = targets.pull_force(law, placements, w, (jnp.array([-3.0, -0.2, 4.9]), jnp.zeros(3)), (0.0, 0.0))
+    # lane 0 pulled by g2 (saturated), lane 1 by g1 (k r = 2 N), lane 2 back to g1 (saturated)
+    np.testing.assert_allclose(np.asarray(fx), [5.0, 2.0, -5.0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(fy), 0.0, atol=1e-7)
+    soft = targets.TargetLaw(law.subgoals, law.tolerances, stiffness=10.0, max_force=5.0, damping=0.0, smooth=True)
+    qs = targets.advance_progress(soft, soft.init_progress((3,), jnp.float32), ref)
+    assert 0.5 < float(qs[0, 0]) < 1.0 and 0.0 < float(qs[0, 1]) < 0.5  # a sigmoid of the margin
+    total = sum(np.asarray(w_) for w_ in targets.mixture(qs))
+    np.testing.assert_allclose(total, 1.0, rtol=1e-6)
+
+
+# -- the corridor experiment (6.2) ----------------------------------------------------------------
+
+
+def test_well_placed_target_passes_the_corridor_and_badly_placed_ones_fail(corridor, corridor_world):
+    ev = Evaluator(corridor_world, batch_size=4)
+    good = corridor.placements
+    on_subgoals = np.array([g.position for g in corridor.subgoals])
+    outside = np.array([[5.0, -4.0], [5.0, 8.5]])  # the first target beyond the channel's right border
+    metrics, _ = ev.chunk(np.stack([good, on_subgoals, outside]))
+    ok, jammed, walled = metrics
+    assert ok["success"] and ok["subgoals_reached"] == 2 and ok["failure"] == ""
+    assert 0 < ok["time_to_goal"] < corridor.sim.duration
+    assert ok["min_obstacle_clearance"] > 0 and ok["max_channel_excursion"] == 0.0
+    # targets on the subgoals: the train jams against the inner rock, short of the last subgoal
+    assert not jammed["success"] and jammed["subgoals_reached"] < 2
+    assert jammed["failure"].startswith("stopped short")
+    assert jammed["final_distance"] > corridor.subgoals[-1].tolerance
+    assert jammed["min_obstacle_clearance"] < corridor.channel.safety_distance  # pressed into the safety margin
+    # a target beyond the border: the generalized obstacles hold the train inside the channel, so it is stuck
+    assert not walled["success"] and walled["subgoals_reached"] < 2
+    assert walled["max_channel_excursion"] == 0.0
+
+
+def test_a_plan_alone_and_inside_a_batch_of_512_give_identical_metrics(corridor):
+    world = build_world(shortened(corridor, 4.0))
+    rng = np.random.default_rng(1)
+    batch = corridor.placements[None] + rng.normal(scale=1.0, size=(512, 2, 2))
+    many, _ = Evaluator(world, batch_size=512).chunk(batch)
+    alone, _ = Evaluator(world, batch_size=1).chunk(batch[137:138])
+    assert alone[0] == many[137]
+    assert many[137]["path_length"] > 1.0  # the plan really moved
+
+
+def test_nan_placement_is_reported_per_rollout(corridor):
+    world = build_world(shortened(corridor, 1.0))
+    bad = corridor.placements.copy()
+    bad[0, 0] = np.nan
+    metrics, _ = Evaluator(world, batch_size=2).chunk(np.stack([corridor.placements, bad]))
+    assert not metrics[0]["diverged"] and metrics[0]["path_length"] > 0.1
+    assert metrics[1]["diverged"] and not metrics[1]["success"]
+    assert metrics[1]["diverged_at"] == pytest.approx(world.dt)  # the very first step
+    assert metrics[1]["failure"].startswith("diverged")
+
+
+def test_unstable_time_step_is_refused_with_the_numbers(corridor):
+    unstable = dataclasses.replace(corridor, sim=dataclasses.replace(corridor.sim, dt=0.004))
+    with pytest.raises(WorldError, match=r"sim.dt: .*largest stable dt 0\.00\d+ s"):
+        build_world(unstable)
+
+
+def test_records_follow_the_vehicle(corridor_world):
+    ev = Evaluator(corridor_world, batch_size=2, record_every=0.5)
+    metrics, records = ev.chunk(corridor_world.scenario.placements[None])
+    assert records.positions.shape == (1, 60, len(corridor_world.vehicle.masses), 2)
+    np.testing.assert_allclose(records.time[:2], [0.5, 1.0])
+    ref_cols = np.searchsorted(records.masses, corridor_world.vehicle.reference)
+    ref = records.positions[0][:, ref_cols].mean(axis=1)
+    steps = np.linalg.norm(np.diff(ref, axis=0), axis=1).sum()
+    assert steps == pytest.approx(metrics[0]["path_length"], rel=0.05)  # coarser samples cut corners
