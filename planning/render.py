@@ -52,6 +52,7 @@ from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from PIL import Image
 
 __all__ = ["ANIMATION_FORMATS", "STILL_FORMATS", "render"]
 
@@ -268,13 +269,13 @@ def _subgoal_layer(ax, world):
     tol = np.asarray([g.tolerance for g in s.subgoals], np.float64)
     _circles(ax, goals, tol, facecolors="#ffffff30", edgecolors="#1f3b73", linewidths=1.2, zorder=4)
     outline = [patheffects.withStroke(linewidth=2.5, foreground="white")]
-    for i, (x, y) in enumerate(goals):
+    for i, ((x, y), r) in enumerate(zip(goals, tol)):
         ax.text(
-            x,
-            y,
+            x + 0.72 * r,
+            y + 0.72 * r,
             str(i + 1),
-            ha="center",
-            va="center",
+            ha="left",
+            va="bottom",
             fontsize=10,
             fontweight="bold",
             color="#1f3b73",
@@ -405,6 +406,7 @@ class _Plot:
         handles.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="black", label="start pose"))
 
         self.traces = self.side_traces = self.balls = None
+        self.moving = []  # (axes, artist) redrawn on every frame of an animation, in order
         if self.time is not None:
             k = self.n_drawn
             paths = [self.ref[p, :, :2] for p in range(k)]
@@ -413,6 +415,8 @@ class _Plot:
                 _segments(paths, 1 if animated else None), colors=self.outcome, linewidths=1.3, alpha=0.8, zorder=5
             )
             ax.add_collection(self.traces)
+            if animated:
+                self.moving.append((ax, self.traces))
             handles += self._outcome_handles()
             if animated:
                 self.balls = _circles(
@@ -424,6 +428,7 @@ class _Plot:
                     linewidths=0.7,
                     zorder=7,
                 )
+                self.moving.append((ax, self.balls))
             else:
                 n_final = min(_N_FINAL, k)
                 for p in range(n_final):
@@ -431,10 +436,10 @@ class _Plot:
                         ax,
                         self.hull[p, -1],
                         r,
-                        facecolors=self.plan_colors[p] * [1, 1, 1, 0.3],
+                        facecolors=self.plan_colors[p] * [1, 1, 1, 0.25],
                         edgecolors=self.plan_colors[p],
                         linewidths=1.0,
-                        zorder=6,
+                        zorder=4.5,
                     )
                 if n_final:
                     handles.append(
@@ -474,6 +479,9 @@ class _Plot:
                 zorder=9,
                 bbox=dict(boxstyle="round", fc="white", ec="#888888", alpha=0.85),
             )
+            self.moving.append((ax, self.clock))
+        for _, artist in self.moving:
+            artist.set_animated(True)
 
     def _outcome_handles(self):
         if self.ok is None:
@@ -503,6 +511,8 @@ class _Plot:
         )
         side.add_collection(self.side_ground)
         side.add_collection(self.side_traces)
+        if animated:
+            self.moving += [(side, self.side_ground), (side, self.side_traces)]
         values = np.concatenate(
             [np.concatenate([a[:, 1] for a in self.profile]), np.concatenate([a[:, 1] for a in self.ground])]
         )
@@ -533,8 +543,15 @@ class _Plot:
             stats += f"; first {self.n_drawn} of {n} drawn"
         return f"{head}\n{stats}"
 
+    def background(self):
+        """Draw everything that does not move (and fix the layout); keep its pixels for :meth:`frame`."""
+        canvas = self.fig.canvas
+        self.fig.draw_without_rendering()  # the layout needs a pass with the labels placed (as savefig does)
+        canvas.draw()
+        self._background = canvas.copy_from_bbox(self.fig.bbox)
+
     def frame(self, i):
-        """Move the animated artists to record ``i``."""
+        """Paint record ``i`` onto the canvas: the background, then the moving artists at that time."""
         upto = i + 2  # the start point, then records 0..i
         self.traces.set_segments(_segments(self.paths, upto))
         self.balls.set_offsets(self.hull[:, i].reshape(-1, 2))
@@ -542,6 +559,9 @@ class _Plot:
             self.side_traces.set_segments(_segments(self.profile, upto))
             self.side_ground.set_segments(_segments(self.ground, upto))
         self.clock.set_text(f"t = {self.time[i]:.2f} s")
+        self.fig.canvas.restore_region(self._background)
+        for ax, artist in self.moving:
+            ax.draw_artist(artist)
 
 
 def _plan_palette(k):
@@ -563,13 +583,24 @@ def _plan_palette(k):
     return [base[i % len(base)] for i in range(k)]
 
 
-class _PaletteGifWriter(animation.PillowWriter):
-    """matplotlib's PillowWriter that keeps each frame as a paletted image (a quarter of the memory)."""
+class _GifWriter(animation.PillowWriter):
+    """matplotlib's PillowWriter, taking each frame from the canvas as painted by :meth:`_Plot.frame`
+    (no full redraw per frame) and keeping it as a paletted image (a quarter of the memory)."""
 
     def grab_frame(self, **savefig_kwargs):
-        super().grab_frame(**savefig_kwargs)
-        frame = self._frames[-1].convert("RGB")
-        self._frames[-1] = frame.quantize(colors=255, method=2)  # fast octree
+        rgb = np.array(self.fig.canvas.buffer_rgba())[..., :3]
+        self._frames.append(Image.fromarray(rgb).quantize(colors=255, method=Image.Quantize.FASTOCTREE))
+
+
+class _Mp4Writer(animation.FFMpegWriter):
+    """matplotlib's FFMpegWriter, piping each frame's canvas pixels (RGBA) as painted by :meth:`_Plot.frame`."""
+
+    def __init__(self, fps):
+        super().__init__(fps=fps)
+        self.frame_format = "rgba"
+
+    def grab_frame(self, **savefig_kwargs):
+        self._proc.stdin.write(self.fig.canvas.buffer_rgba())
 
 
 # -- entry point --------------------------------------------------------------
@@ -621,13 +652,10 @@ def render(world, out, *, metrics=None, records=None, placements=None, title=Non
     tmp = out.with_name(f".{out.stem}.{secrets.token_hex(4)}.tmp{suffix}")
     try:
         if animated:
-            if suffix == ".gif":
-                writer = _PaletteGifWriter(fps=fps)
-                dpi = 80
-            else:
-                writer = animation.FFMpegWriter(fps=fps)
-                dpi = 100
+            writer, dpi = (_GifWriter(fps=fps), 80) if suffix == ".gif" else (_Mp4Writer(fps), 100)
+            plot.fig.set_dpi(dpi)
             with writer.saving(plot.fig, str(tmp), dpi):
+                plot.background()  # after setup, which may round the figure's size for the codec
                 for i in range(len(plot.time)):
                     plot.frame(i)
                     writer.grab_frame()

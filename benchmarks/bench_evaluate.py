@@ -1,0 +1,94 @@
+"""Batch plan evaluation: plans per second, compile included.
+
+    python benchmarks/bench_evaluate.py --json
+
+One JSON line per scenario, ``{"scenario", "plans", "sim_seconds", "wall_s",
+"compile_s", "plans_per_s", ...}``: ``examples/hills_rover6.toml`` with 1,024
+placements and ``examples/corridor_train.toml`` with 4,096, drawn around each
+scenario's own placements (seed 0, 1 m spread), evaluated in chunks of
+``--batch-size`` exactly as ``physplan evaluate`` does. ``wall_s`` is the whole
+evaluation from the built world, the compile of the first chunk included;
+``build_s`` (world construction: terrain balls, contact grid, settling) is
+reported apart. ``rollout_steps_per_s`` is plans x steps over the wall time
+after compiling. The issue's target: 1,024 ten-second rover6 plans in under
+30 s wall on a 2-core CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mass_net import parallel
+
+parallel.use_host_cores()  # one JAX device per core, before JAX starts
+
+import numpy as np  # noqa: E402
+
+from planning import scenario  # noqa: E402
+from planning.evaluate import Evaluator  # noqa: E402
+from planning.metrics import summarize  # noqa: E402
+from planning.world import build_world  # noqa: E402
+
+CASES = {"hills_rover6": 1024, "corridor_train": 4096}
+
+
+def run(name, plans, batch_size, seed=0):
+    scn = scenario.load(ROOT / "examples" / f"{name}.toml")
+    t0 = time.perf_counter()
+    world = build_world(scn)
+    build_s = time.perf_counter() - t0
+    rng = np.random.default_rng(seed)
+    placements = scn.placements[None] + rng.normal(scale=1.0, size=(plans, *scn.placements.shape))
+    ev = Evaluator(world, batch_size=min(batch_size, plans))
+    t0 = time.perf_counter()
+    metrics, _ = ev.evaluate(placements)
+    wall = time.perf_counter() - t0
+    summary = summarize(metrics)
+    steps = ev.n_samples * scn.sim.sample_steps
+    return {
+        "scenario": scn.name,
+        "plans": plans,
+        "sim_seconds": ev.simulated_seconds,
+        "wall_s": round(wall, 2),
+        "compile_s": round(ev.compile_s, 2),
+        "plans_per_s": round(plans / wall, 1),
+        "rollout_steps_per_s": round(plans * steps / (wall - ev.compile_s)),
+        "build_s": round(build_s, 2),
+        "batch_size": ev.batch_size,
+        "dt": scn.sim.dt,
+        "success_rate": summary["success_rate"],
+        "diverged": summary["diverged"],
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", action="store_true", help="JSON lines only")
+    parser.add_argument("--batch-size", type=int, default=1024)
+    parser.add_argument("--scale", type=float, default=1.0, help="fraction of the plans (quick looks)")
+    parser.add_argument("--only", choices=sorted(CASES), help="one scenario")
+    args = parser.parse_args()
+    for name, plans in CASES.items():
+        if args.only and name != args.only:
+            continue
+        out = run(name, max(1, int(plans * args.scale)), args.batch_size)
+        if args.json:
+            print(json.dumps(out), flush=True)
+        else:
+            print(
+                f"{out['scenario']}: {out['plans']} plans x {out['sim_seconds']:g} s in {out['wall_s']} s "
+                f"(compile {out['compile_s']} s, {out['plans_per_s']} plans/s, "
+                f"{out['rollout_steps_per_s']:.3g} rollout-steps/s), success {out['success_rate']:.2f}",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()

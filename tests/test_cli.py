@@ -1,0 +1,124 @@
+"""The physplan command line: exit statuses, messages, outputs, resuming."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planning import cli, scenario
+from planning.evaluate import Evaluator
+from tests.bad_scenarios import BAD
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.mark.parametrize("name, text, expected", BAD, ids=[case[0] for case in BAD])
+def test_bad_scenario_exits_2_naming_the_key_without_traceback(tmp_path, capsys, name, text, expected):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    assert cli.main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and expected in err
+    assert "Traceback" not in err
+
+
+def test_check_describes_the_world(capsys):
+    assert cli.main(["check", str(EXAMPLES / "corridor_train.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "valid (schema 1)" in out and "largest stable dt" in out and "channel border balls" in out
+
+
+def test_unstable_world_is_refused_with_exit_2(tmp_path, capsys):
+    scn = scenario.load(EXAMPLES / "corridor_train.toml")
+    path = tmp_path / "fast.toml"
+    scenario.dump(dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, dt=0.004)), path)
+    assert cli.main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "sim.dt" in err and "largest stable dt" in err and "Traceback" not in err
+
+
+def _short_corridor(tmp_path, duration=1.0):
+    scn = scenario.load(EXAMPLES / "corridor_train.toml")
+    path = tmp_path / "short.toml"
+    scenario.dump(dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=duration)), path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (np.zeros((3, 3, 2)), "shape (n_plans, 2, 2)"),
+        (np.array([[[np.nan, 0.0], [1.0, 1.0]]]), "not finite"),
+        (None, "not found"),
+    ],
+)
+def test_bad_placements_file_exits_2(tmp_path, capsys, content, message):
+    scn_path = _short_corridor(tmp_path)
+    pl = tmp_path / "p.npy"
+    if content is not None:
+        np.save(pl, content)
+    assert cli.main(["evaluate", str(scn_path), "--placements", str(pl), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(pl) in err and message in err
+
+
+def test_evaluate_writes_json_csv_and_trajectories(tmp_path, capsys):
+    scn_path = _short_corridor(tmp_path)
+    placements = tmp_path / "p.json"
+    placements.write_text(json.dumps({"placements": [[[6.0, 1.0], [5.0, 8.5]], [[5.0, 0.0], [5.0, 8.0]]]}))
+    out, table, traj = tmp_path / "r.json", tmp_path / "r.csv", tmp_path / "t.npz"
+    argv = ["evaluate", str(scn_path), "--placements", str(placements), "--quiet"]
+    assert cli.main([*argv, "--out", str(out), "--csv", str(table), "--trajectories", str(traj)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["scenario"] == "corridor-train" and doc["n_plans"] == 2 and doc["complete"]
+    assert [p["index"] for p in doc["plans"]] == [0, 1]
+    assert doc["plans"][1]["placement"] == [[5.0, 0.0], [5.0, 8.0]]
+    assert set(doc["summary"]) >= {"success_rate", "n_success", "failures"}
+    rows = table.read_text().splitlines()
+    assert len(rows) == 3 and "placement_1_y" in rows[0]
+    with np.load(traj) as data:
+        assert data["positions"].shape[:2] == (2, 10)  # 1 s recorded every 0.1 s
+        np.testing.assert_array_equal(data["success"], [p["success"] for p in doc["plans"]])
+    assert not Path(str(traj) + ".parts").exists()
+    assert "success rate" in capsys.readouterr().out
+
+
+def test_interrupted_and_resumed_evaluate_equals_an_uninterrupted_one(tmp_path, monkeypatch):
+    scn_path = _short_corridor(tmp_path)
+    common = ["evaluate", str(scn_path), "--sample", "6", "--spread", "1.0", "--batch-size", "2", "--quiet"]
+    full = tmp_path / "full.json"
+    assert cli.main([*common, "--out", str(full), "--trajectories", str(tmp_path / "full.npz")]) == 0
+    part = tmp_path / "part.json"
+    real_chunk = Evaluator.chunk
+    calls = {"n": 0}
+
+    def interrupted(self, placements):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real_chunk(self, placements)
+
+    monkeypatch.setattr(Evaluator, "chunk", interrupted)
+    argv = [*common, "--out", str(part), "--trajectories", str(tmp_path / "part.npz")]
+    assert cli.main(argv) == 130
+    halfway = json.loads(part.read_text())
+    assert not halfway["complete"] and len(halfway["plans"]) == 4
+    monkeypatch.setattr(Evaluator, "chunk", real_chunk)
+    assert cli.main([*argv, "--resume"]) == 0
+    a, b = json.loads(full.read_text()), json.loads(part.read_text())
+    assert a["plans"] == b["plans"] and a["summary"] == b["summary"] and b["complete"]
+    with np.load(tmp_path / "full.npz") as x, np.load(tmp_path / "part.npz") as y:
+        np.testing.assert_array_equal(x["positions"], y["positions"])
+    # resuming against other placements is refused, not mixed
+    other = ["evaluate", str(scn_path), "--sample", "7", "--batch-size", "2", "--quiet", "--out", str(part)]
+    assert cli.main([*other, "--resume"]) == 2
+
+
+def test_default_scenario_is_the_corridor_and_passes(capsys):
+    assert cli.main(["evaluate", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "corridor-train" in out and "success rate     1.000" in out
