@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mass_net import parallel
+from mass_net import parallel  # noqa: E402
 
 parallel.use_host_cores()  # one JAX device per core, before JAX starts
 
