@@ -46,7 +46,7 @@ import secrets
 from pathlib import Path
 
 import numpy as np
-from matplotlib import animation, cm, colors, patheffects
+from matplotlib import animation, cm, colors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
@@ -182,7 +182,7 @@ def _segments(paths, upto=None):
 # -- drawing ------------------------------------------------------------------
 
 
-def _terrain_layer(fig, ax, world, box):
+def _terrain_layer(fig, ax, world):
     """The hill-shaded terrain heights under the top view, and its colour bar (m)."""
     surface = world.terrain.surface
     sx0, sy0, sx1, sy1 = surface.bounds
@@ -235,13 +235,13 @@ def _channel_layer(ax, world, box, alpha):
             alpha=0.45,
             zorder=2,
         )
-    return [
-        Patch(facecolor=_BAND, edgecolor=_BORDER, label=f"channel (half width {hw:g} m)"),
-        Patch(facecolor=_MARGIN, edgecolor="none", label=f"safety margin ({sd:g} m)"),
-        Line2D([], [], ls="--", color=_BORDER, lw=0.9, label="centerline"),
-    ] + (
-        [Line2D([], [], ls="none", marker="o", mfc="none", mec="#7f8c99", label="border balls")] if np.any(fict) else []
-    )
+    handles = [Patch(facecolor=_BAND, edgecolor=_BORDER, label=f"channel (half width {hw:g} m)")]
+    if sd > 0:
+        handles.append(Patch(facecolor=_MARGIN, edgecolor="none", label=f"safety margin ({sd:g} m)"))
+    handles.append(Line2D([], [], ls="--", color=_BORDER, lw=0.9, label="centerline"))
+    if np.any(fict):
+        handles.append(Line2D([], [], ls="none", marker="o", mfc="none", mec="#7f8c99", label="border balls"))
+    return handles
 
 
 def _obstacle_layer(ax, world):
@@ -268,19 +268,18 @@ def _subgoal_layer(ax, world):
     goals = np.asarray([g.position for g in s.subgoals], np.float64)
     tol = np.asarray([g.tolerance for g in s.subgoals], np.float64)
     _circles(ax, goals, tol, facecolors="#ffffff30", edgecolors="#1f3b73", linewidths=1.2, zorder=4)
-    outline = [patheffects.withStroke(linewidth=2.5, foreground="white")]
     for i, ((x, y), r) in enumerate(zip(goals, tol)):
         ax.text(
-            x + 0.72 * r,
-            y + 0.72 * r,
+            x + 0.71 * r,
+            y + 0.71 * r,
             str(i + 1),
-            ha="left",
-            va="bottom",
-            fontsize=10,
+            ha="center",
+            va="center",
+            fontsize=9,
             fontweight="bold",
             color="#1f3b73",
             zorder=8,
-            path_effects=outline,
+            bbox=dict(boxstyle="circle,pad=0.2", fc="white", ec="#1f3b73", lw=0.8, alpha=0.9),
         )
     return [Line2D([], [], ls="none", marker="o", ms=9, mfc="none", mec="#1f3b73", label="subgoals (tolerance)")]
 
@@ -364,7 +363,8 @@ class _Plot:
             ref = positions[:, :, ref_cols].mean(axis=2)  # (k, R, dim)
             self.ref = np.concatenate([np.broadcast_to(self.ref_start, (k, 1, ref.shape[-1])), ref], axis=1)
 
-        self.fig = Figure(figsize=self._figsize(world), layout="constrained", dpi=100)
+        self.box = _extent(world, self.placements, self.start_hull)
+        self.fig = Figure(figsize=self._figsize(world, self.box), layout="constrained", dpi=100)
         FigureCanvasAgg(self.fig)
         if world.dim == 3:
             grid = self.fig.add_gridspec(2, 1, height_ratios=[3.0, 1.25])
@@ -376,33 +376,29 @@ class _Plot:
         self._draw_static(title, animated)
 
     @staticmethod
-    def _figsize(world):
-        s = world.scenario
-        line = np.asarray(s.channel.centerline, np.float64)
-        span = line.max(0) - line.min(0) + 2 * s.channel.half_width
-        if world.terrain is not None:
-            x0, y0, x1, y1 = world.terrain.surface.bounds
-            span = np.maximum(span, [x1 - x0, y1 - y0])
-        aspect = float(np.clip(span[1] / max(span[0], 1e-9), 0.35, 1.6))
+    def _figsize(world, box):
+        """Inches: 10 wide; tall enough for the top view's aspect (and the side profile in 3-D)."""
+        x0, y0, x1, y1 = box
+        aspect = float(np.clip((y1 - y0) / max(x1 - x0, 1e-9), 0.3, 1.8))
         width = 10.0
-        height = 7.5 * aspect + 1.2
+        axes_width = width - 3.0 - (1.0 if world.dim == 3 else 0.0)  # the legend, the labels, the colour bar
+        height = axes_width * aspect + 1.4  # the titles and the x label
         if world.dim == 3:
-            height += 2.6
-        return width, min(max(height, 4.5), 13.0)
+            height += 2.8
+        return width, float(min(max(height, 4.0), 14.0))
 
     def _draw_static(self, title, animated):
         world, ax = self.world, self.ax
-        box = _extent(world, self.placements, self.start_hull)
-        self.box = box
+        box = self.box
         if world.terrain is not None:
-            _terrain_layer(self.fig, ax, world, box)
+            _terrain_layer(self.fig, ax, world)
         handles = _channel_layer(ax, world, box, alpha=0.9 if world.terrain is None else 0.3)
         handles += _obstacle_layer(ax, world)
         handles += _subgoal_layer(ax, world)
         handles += _placement_layer(ax, world, self.placements, self.plan_colors)
         r = np.asarray(world.hull_radii, np.float64)
         self.hull_radii = r
-        _circles(ax, self.start_hull, r, facecolors="#ffffffa0", edgecolors="black", linewidths=0.9, zorder=6)
+        _circles(ax, self.start_hull, r, facecolors="#ffffff80", edgecolors="black", linewidths=0.9, zorder=4.4)
         handles.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="black", label="start pose"))
 
         self.traces = self.side_traces = self.balls = None
@@ -419,16 +415,18 @@ class _Plot:
                 self.moving.append((ax, self.traces))
             handles += self._outcome_handles()
             if animated:
-                self.balls = _circles(
-                    ax,
-                    self.hull[:, 0].reshape(-1, 2),
-                    np.tile(r, k),
-                    facecolors=np.repeat(self.outcome * [1, 1, 1, 0.35], len(r), axis=0),
-                    edgecolors=np.repeat(self.outcome, len(r), axis=0),
-                    linewidths=0.7,
-                    zorder=7,
-                )
-                self.moving.append((ax, self.balls))
+                # The hull balls as round markers, one line per (outcome colour, radius): Agg stamps a marker
+                # drawn once, much faster than a collection of circles; :meth:`background` sizes them in m.
+                self.balls = []
+                for colour in np.unique(self.outcome, axis=0):
+                    plans = np.flatnonzero(np.all(self.outcome == colour, axis=1))
+                    for radius in np.unique(r):
+                        line = Line2D(
+                            [], [], ls="none", marker="o", mfc=(*colour[:3], 0.35), mec=colour, mew=0.7, zorder=7
+                        )
+                        ax.add_line(line)
+                        self.balls.append((line, plans, np.flatnonzero(r == radius), float(radius)))
+                        self.moving.append((ax, line))
             else:
                 n_final = min(_N_FINAL, k)
                 for p in range(n_final):
@@ -456,10 +454,13 @@ class _Plot:
             if self.side is not None:
                 self._draw_profile(animated)
 
+        # The view is the static extent (a runaway trajectory does not zoom out), widened in x or y to fill the
+        # axes' layout box at an equal aspect (a shrunk box would leave gaps and can clip the y label).
         x0, y0, x1, y1 = box
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-        ax.set_aspect("equal")
+        ax.dataLim.set_points(np.array([[x0, y0], [x1, y1]], np.float64))
+        ax.margins(0.0)
+        ax.autoscale(True)
+        ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_title("top view", fontsize="medium")
@@ -548,13 +549,19 @@ class _Plot:
         canvas = self.fig.canvas
         self.fig.draw_without_rendering()  # the layout needs a pass with the labels placed (as savefig does)
         canvas.draw()
+        (ox, _), (ux, _) = self.ax.transData.transform([[0.0, 0.0], [1.0, 0.0]])
+        points_per_m = abs(ux - ox) * 72.0 / self.fig.dpi  # equal aspect: the same along y
+        for line, _, _, radius in self.balls:
+            line.set_markersize(2.0 * radius * points_per_m)
         self._background = canvas.copy_from_bbox(self.fig.bbox)
 
     def frame(self, i):
         """Paint record ``i`` onto the canvas: the background, then the moving artists at that time."""
         upto = i + 2  # the start point, then records 0..i
         self.traces.set_segments(_segments(self.paths, upto))
-        self.balls.set_offsets(self.hull[:, i].reshape(-1, 2))
+        for line, plans, cols, _ in self.balls:
+            xy = self.hull[plans, i][:, cols].reshape(-1, 2)
+            line.set_data(xy[:, 0], xy[:, 1])
         if self.side_traces is not None:
             self.side_traces.set_segments(_segments(self.profile, upto))
             self.side_ground.set_segments(_segments(self.ground, upto))
