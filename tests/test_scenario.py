@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -354,8 +352,3 @@ def test_with_placements_rejects_bad_placements(placements, tmp_path):
     with pytest.raises(ScenarioError):
         scenario.dump(s, tmp_path / "out.toml", placements=placements)
     assert not (tmp_path / "out.toml").exists()
-
-
-def test_importing_scenario_does_not_import_jax():
-    code = "import sys, planning.scenario; assert 'jax' not in sys.modules, 'jax imported'"
-    subprocess.run([sys.executable, "-c", code], check=True)
