@@ -1,0 +1,91 @@
+"""The research notebooks: committed without outputs, and every code cell runs at reduced sizes.
+
+Each notebook's code cells are executed in order in one namespace, with
+``PHYSPLAN_NOTEBOOK_SMALL=1`` (the notebooks shrink their grids, samples and
+simulated times), ``MPLBACKEND=Agg`` and the working folder ``notebooks/``, as
+Jupyter would run them; IPython magics and shell lines (``%``, ``!``) are
+skipped. Then the namespace is checked for the experiment's results.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+NAMES = ("01_corridor.ipynb", "02_hills_rover.ipynb")
+
+
+def code_cells(name):
+    """``(index, cell, source)`` of each code cell of a notebook."""
+    nb = json.loads((NOTEBOOKS / name).read_text(encoding="utf-8"))
+    assert nb["nbformat"] == 4
+    out = []
+    for i, c in enumerate(nb["cells"]):
+        if c["cell_type"] == "code":
+            src = c["source"] if isinstance(c["source"], str) else "".join(c["source"])
+            out.append((i, c, src))
+    return out
+
+
+def run_notebook(name, monkeypatch):
+    """Execute a notebook's code cells in one namespace, as a kernel started in ``notebooks/`` would."""
+    import matplotlib
+
+    monkeypatch.setenv("PHYSPLAN_NOTEBOOK_SMALL", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(NOTEBOOKS)
+    matplotlib.use("Agg")  # pyplot may already be imported with another backend
+    import matplotlib.pyplot as plt
+
+    ns = {"__name__": "__main__"}
+    try:
+        for i, _, src in code_cells(name):
+            lines = [line for line in src.splitlines() if not line.lstrip().startswith(("%", "!"))]
+            exec(compile("\n".join(lines), f"{name}[{i}]", "exec"), ns)
+    finally:
+        plt.close("all")
+    return ns
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_is_committed_without_outputs(name):
+    cells = code_cells(name)
+    assert cells, f"{name} has no code cells"
+    for i, c, _ in cells:
+        assert c.get("outputs") == [], f"{name}: code cell {i} has outputs"
+        assert c.get("execution_count") is None, f"{name}: code cell {i} has an execution count"
+
+
+@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
+def test_corridor_notebook_passes_with_the_scenario_placements_and_jams_on_the_subgoals(monkeypatch):
+    ns = run_notebook("01_corridor.ipynb", monkeypatch)
+    assert ns["SMALL"] is True
+    assert len(ns["grid_metrics"]) == ns["GRID"] ** 2
+    assert ns["success"].shape == (ns["GRID"], ns["GRID"])
+    assert ns["m_pass"]["success"], ns["m_pass"]["failure"]
+    assert ns["m_pass"]["time_to_goal"] < ns["s"].sim.duration
+    assert not ns["m_fail"]["success"]
+    assert ns["m_fail"]["failure"].startswith("stopped short")
+    assert ns["rec"].positions.shape[:2] == (2, len(ns["rec"].time))
+
+
+@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
+def test_hills_rover_notebook_compares_articulated_and_rigid_rovers(monkeypatch):
+    ns = run_notebook("02_hills_rover.ipynb", monkeypatch)
+    n = len(ns["chosen"])
+    assert n == ns["N_SHOW"]
+    for kind in ("rover6", "rigid6"):
+        fraction = ns["contact_fraction"][kind]
+        assert fraction.shape == (n,)
+        assert np.all((fraction >= 0.0) & (fraction <= 1.0)), fraction
+        assert np.all(np.isfinite(ns["max_tilt"][kind]))
+        contact = ns["contact"][kind]
+        assert contact.shape == (n, len(ns["records"][kind].time), 6)
+        assert contact.any(), f"{kind}: no wheel ever touches the terrain"
+    # the recorded contacts agree with the metric's count of samples with every wheel down
+    own = ns["contact"]["rover6"].all(axis=2).mean(axis=1)
+    np.testing.assert_allclose(own, ns["contact_fraction"]["rover6"], atol=0.1)
