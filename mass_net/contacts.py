@@ -164,6 +164,17 @@ class ContactGrid:
         flat = i.astype(jnp.int32) * self.shape[1] + j.astype(jnp.int32)
         return jnp.where(inside, flat, self.n_cells), inside
 
+    def lookup(self, xy):
+        """``(cells, candidates, overflow, inside)`` for the points ``xy`` ``(2, ...)``.
+
+        ``candidates``: ``(..., capacity)`` ball indices (padding outside the
+        grid); ``overflow``: the cell's list was cut to the capacity.
+        """
+        cells, inside = self.cells(xy)
+        candidates = jnp.take(jnp.asarray(self.table), cells, axis=0)
+        overflow = jnp.take(jnp.asarray(self.overflow), cells, axis=0)
+        return cells, candidates, overflow, inside
+
 
 def _sum_leading(a):
     """Sum over the leading axis as slices (XLA CPU's reduction over a leading axis is slow)."""
@@ -278,15 +289,10 @@ class TerrainContact:
     # -- kernel ---------------------------------------------------------------
     def _candidates(self, xw):
         """Candidate ball indices ``(n_contacts, *batch, capacity)`` and flags per rollout."""
-        cells, inside = self.grid.cells(xw[:2])
-        table = jnp.asarray(self.grid.table)
-        cand = jnp.take(table, cells, axis=0)
-        over = jnp.take(jnp.asarray(self.grid.overflow), cells, axis=0)
+        cells, cand, over, inside = self.grid.lookup(xw[:2])
         if np.isfinite(self.grid.floor).any():
             floor = jnp.take(jnp.asarray(np.nan_to_num(self.grid.floor, neginf=-_FAR), xw.dtype), cells, axis=0)
             over = over | (xw[2] < floor)
-        batch_axes = tuple(range(1, cells.ndim)) if cells.ndim > 1 else None
-        del batch_axes
         flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
             jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
         )

@@ -2,6 +2,7 @@
 
 ``physplan evaluate [SCENARIO]``: roll out a batch of target placements and judge them;
 ``physplan check SCENARIO``: validate a scenario and describe its world;
+``physplan tune SCENARIO``: move the target placements until the vehicle passes;
 ``physplan render SCENARIO --out FILE``: draw the world and its rollouts.
 
 Exit status: 0 when the command completed (whatever the plans' success), 2 for
@@ -365,6 +366,69 @@ def cmd_render(args):
     return EXIT_OK
 
 
+def cmd_tune(args):
+    from tqdm import tqdm
+
+    from planning import scenario as scenario_lib
+    from planning import tune as tune_lib
+
+    path = _scenario_path(args.scenario)
+    scn = _load_scenario(args.scenario)
+    if args.starts is not None and args.starts < 1:
+        raise BadInput(f"--starts must be at least 1, got {args.starts}")
+    if args.iters is not None and args.iters < 1:
+        raise BadInput(f"--iters must be at least 1, got {args.iters}")
+    initial = None
+    if args.initial:
+        initial = load_placements(args.initial, scn.placements.shape[0])[0]
+    iters = args.iters or scn.tune.iters
+    bar = tqdm(total=iters, unit="iter", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
+
+    def progress(entry):
+        bar.set_postfix(best_loss=f"{entry['best_loss']:.4g}", success=f"{entry['success_rate']:.2f}")
+        bar.update(1)
+
+    _world(scn, path)  # refuses an unstable or too large world with exit 2 before any compile
+    try:
+        result = tune_lib.tune(
+            scn,
+            method=args.method,
+            starts=args.starts,
+            iters=args.iters,
+            seed=args.seed,
+            initial=initial,
+            progress=progress,
+        )
+    except ValueError as err:
+        raise BadInput(f"{path}: {err}") from None
+    bar.close()
+    report = result.report()
+    if args.report:
+        atomic_write(args.report, json.dumps(_json_clean(report), indent=1))
+    if args.out:
+        try:
+            scenario_lib.dump(scn, args.out, placements=np.asarray(result.best_placement))
+        except scenario_lib.ScenarioError as err:
+            raise BadInput(str(err)) from None
+    if args.plot:
+        tune_lib.plot_history([result], args.plot)
+    m = result.best_metrics
+    print(f"{scn.name}: {path}")
+    print(
+        f"{result.method}: {result.starts} starts x {result.iters} iterations, {result.rollouts} rollouts, "
+        f"{result.wall_s:.1f} s (compile {result.compile_s:.1f} s); rejected iterates: {result.rejected}"
+    )
+    print(
+        f"best placement {np.round(result.best_placement, 3).tolist()}: "
+        + ("success" if result.success else f"no success ({m['failure']})")
+    )
+    if result.first_success_rollouts is not None:
+        print(f"first success after {result.first_success_rollouts} rollouts, {result.first_success_wall_s:.1f} s")
+    if args.out:
+        print(f"wrote {args.out} (physplan evaluate runs it as is)")
+    return EXIT_OK
+
+
 # -- parser ----------------------------------------------------------------------------------------
 
 
@@ -397,6 +461,18 @@ def build_parser():
     ck = sub.add_parser("check", help="validate a scenario and describe its world")
     ck.add_argument("scenario")
     ck.set_defaults(func=cmd_check)
+    tn = sub.add_parser("tune", help="tune the target placements until the vehicle passes")
+    tn.add_argument("scenario", nargs="?", help=f"scenario TOML (default: the embedded {DEFAULT_SCENARIO})")
+    tn.add_argument("--method", choices=["adam", "cem", "random", "hybrid"], help="default: the scenario's [tune]")
+    tn.add_argument("--starts", type=int, metavar="N", help="placements optimised together")
+    tn.add_argument("--iters", type=int, metavar="K", help="iterations")
+    tn.add_argument("--seed", type=int, metavar="S", help="seed of the starts and of the sampling methods")
+    tn.add_argument("--initial", metavar="FILE", help="start from the first placement of this file")
+    tn.add_argument("--out", metavar="FILE", help="the scenario with the tuned targets.placements (TOML)")
+    tn.add_argument("--report", metavar="FILE", help="JSON report: budget, best placement and metrics, history")
+    tn.add_argument("--plot", metavar="FILE", help="convergence plot (PNG): loss and success rate against rollouts")
+    tn.add_argument("--quiet", action="store_true", help="no progress bar")
+    tn.set_defaults(func=cmd_tune)
     rd = sub.add_parser("render", help="draw the world and its rollouts (PNG, GIF or MP4)")
     rd.add_argument("scenario", nargs="?")
     _placement_options(rd)

@@ -95,6 +95,9 @@ class Monitor:
         self.sample_dt = s.sim.sample_steps * s.sim.dt
         self.tip_over_deg = float(s.vehicle.tip_over_deg)
         self.has_obstacles = bool(np.any(world.obstacles.real))
+        self.safety = float(s.channel.safety_distance)
+        # the smooth world (tuning) also accumulates the differentiable cost terms
+        self.costs = bool(world.smooth)
 
     # -- kernel -------------------------------------------------------------
     def reference(self, x):
@@ -115,25 +118,32 @@ class Monitor:
             path=jnp.zeros(batch, dtype),
             previous=jnp.stack(self.reference(x)),
             samples=jnp.zeros((), jnp.int32),
+            **(
+                {k: jnp.zeros(batch, dtype) for k in ("cost_channel", "cost_obstacle", "cost_tilt", "cost_time")}
+                if self.costs
+                else {}
+            ),
         )
 
     def excursion(self, x):
         """Largest excursion of a hull ball's edge beyond the half width, ``(*batch)`` (m), unclipped."""
-        worst = None
-        for k, i in enumerate(self.hull):
-            d = polyline_distance(x[0, i], x[1, i], self.centerline) + self.hull_radii[k] - self.half_width
-            worst = d if worst is None else jnp.maximum(worst, d)
-        return worst
+        hx, hy = x[0, self.hull], x[1, self.hull]  # (n_hull, *batch)
+        rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
+        return jnp.max(polyline_distance(hx, hy, self.centerline) + rw, axis=0) - self.half_width
 
     def tilt(self, x):
         """Tilt of the chassis' up axis from the vertical (degrees), ``(*batch)`` (3-D)."""
+        return jnp.degrees(jnp.arccos(jnp.clip(self.cos_tilt(x), -1.0, 1.0)))
+
+    def cos_tilt(self, x):
+        """Cosine of the tilt, ``(*batch)`` (3-D): smooth where the tilt's arccos is not (at 0)."""
         rear, front, right, left = self.vehicle.frame
         f = tuple(a - b for a, b in zip(_mean_rows(x, front), _mean_rows(x, rear)))
         lat = tuple(a - b for a, b in zip(_mean_rows(x, left), _mean_rows(x, right)))
         up = (f[1] * lat[2] - f[2] * lat[1], f[2] * lat[0] - f[0] * lat[2], f[0] * lat[1] - f[1] * lat[0])
         sq = up[0] ** 2 + up[1] ** 2 + up[2] ** 2
         norm = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 1.0)
-        return jnp.degrees(jnp.arccos(jnp.clip(up[2] / norm, -1.0, 1.0)))
+        return up[2] / norm
 
     def update(self, acc, x, v):
         """Accumulators after one sample at kernel-layout positions ``x`` and velocities ``v``."""
@@ -152,10 +162,35 @@ class Monitor:
             for k in range(1, touching.shape[0]):
                 all_in = all_in & touching[k]
             out["contact"] = acc["contact"] + all_in.astype(jnp.int32)
+        if self.costs:
+            out.update(self._costs(acc, x, q))
         step = [a - b for a, b in zip(ref, acc["previous"])]
         sq = sum(s * s for s in step)
         out["path"] = acc["path"] + jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
         out["previous"] = jnp.stack(ref)
+        return out
+
+    def _costs(self, acc, x, q):
+        """Smooth per-sample penalties (m^2, rad^2, samples), summed over the samples.
+
+        * channel: squared soft hinge of the hull's intrusion into the channel's
+          safety margin, ``h(excursion + safety)^2``;
+        * obstacle: squared soft hinge of the intrusion into a real obstacle's
+          safety distance, ``h(safety - clearance)^2``;
+        * tilt: ``2 (1 - cos tilt)``, about the squared tilt (rad^2, 3-D);
+        * time: ``1 - q_last``, the samples spent before the last subgoal.
+
+        ``h(u) = w softplus(u / w)`` with ``w = 2 cm``.
+        """
+        width = 0.02
+        hinge = lambda u: width * jax.nn.softplus(u / width)  # noqa: E731
+        out = {"cost_channel": acc["cost_channel"] + hinge(self.excursion(x) + self.safety) ** 2}
+        if self.has_obstacles:
+            clearance = self.obstacles.clearance(x[:2, self.hull])
+            out["cost_obstacle"] = acc["cost_obstacle"] + hinge(self.safety - clearance) ** 2
+        if self.dim == 3:
+            out["cost_tilt"] = acc["cost_tilt"] + 2.0 * (1.0 - self.cos_tilt(x))  # ~ tilt^2 (rad^2)
+        out["cost_time"] = acc["cost_time"] + (1.0 - q[-1])
         return out
 
     # -- host ---------------------------------------------------------------

@@ -52,7 +52,7 @@ def polyline_distance(x, y, polyline):
     Segments are unrolled (a polyline has a handful), and the norm is safe at
     zero so gradients stay finite on the centerline.
     """
-    poly = np.asarray(polyline, np.float64)
+    poly = np.asarray(polyline, np.float64).tolist()  # Python floats: weak types keep x's dtype
     best = None
     for (ax, ay), (bx, by) in itertools.pairwise(poly):
         ux, uy = bx - ax, by - ay
@@ -175,9 +175,7 @@ class GeneralizedObstacles:
         grid = self.grid
         xw = jnp.take(x, self.masses, axis=1)[:2]
         vw = jnp.take(v, self.masses, axis=1)[:2]
-        cells, _ = grid.cells(xw)
-        cand = jnp.take(jnp.asarray(grid.table), cells, axis=0)  # (H, *b, C)
-        over = jnp.take(jnp.asarray(grid.overflow), cells, axis=0)
+        _, cand, over, _ = grid.lookup(xw)  # candidates (H, *b, C)
         flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
         centers = jnp.asarray(grid.padded_centers()[:, :2].T, x.dtype)  # (2, n + 1)
         radii = jnp.asarray(grid.padded_radii(), x.dtype)
@@ -215,11 +213,10 @@ class GeneralizedObstacles:
         rw = jnp.asarray(rw, xy.dtype).reshape((-1,) + (1,) * (xy.ndim - 2))
         best = jnp.full(xy.shape[2:], jnp.inf, xy.dtype)
         for j in real:
-            cx, cy = self.centers[j]
+            cx, cy = self.centers[j].tolist()
             dx, dy = xy[0] - cx, xy[1] - cy
             d2 = dx * dx + dy * dy
             dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
-            gap = dist - rw - self.radii[j]
-            for k in range(gap.shape[0]):
-                best = jnp.minimum(best, gap[k])
+            # one reduction over the hull balls per obstacle (sampled, not per step)
+            best = jnp.minimum(best, jnp.min(dist - rw, axis=0) - float(self.radii[j]))
         return best

@@ -73,10 +73,10 @@ def advance_progress(law: TargetLaw, q, ref_xy):
     previous = jnp.ones_like(q[0])
     rows = []
     for i in range(law.n_subgoals):
-        gx, gy = law.subgoals[i]
+        gx, gy = law.subgoals[i].tolist()
         d2 = (x - gx) ** 2 + (y - gy) ** 2
         dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
-        margin = law.tolerances[i] - dist
+        margin = float(law.tolerances[i]) - dist
         if law.smooth:
             inside = jax.nn.sigmoid(margin / law.switching_width)
         else:

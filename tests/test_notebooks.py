@@ -86,6 +86,9 @@ def test_hills_rover_notebook_compares_articulated_and_rigid_rovers(monkeypatch)
         contact = ns["contact"][kind]
         assert contact.shape == (n, len(ns["records"][kind].time), 6)
         assert contact.any(), f"{kind}: no wheel ever touches the terrain"
-    # the recorded contacts agree with the metric's count of samples with every wheel down
+    # the notebook's geometric contacts (overlap with a terrain ball) bound the metric's from above:
+    # the metric counts a wheel only while its normal force k delta - z w is positive, and a wheel
+    # rising out of an overlap bears none
     own = ns["contact"]["rover6"].all(axis=2).mean(axis=1)
-    np.testing.assert_allclose(own, ns["contact_fraction"]["rover6"], atol=0.1)
+    assert np.all(own >= ns["contact_fraction"]["rover6"] - 0.02)
+    np.testing.assert_allclose(own, ns["contact_fraction"]["rover6"], atol=0.2)

@@ -1,0 +1,96 @@
+"""Tuning target placements: the objective's gradient, the methods, reproducibility."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planning import cli, scenario
+from planning.tune import METHODS, Objective, tune
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def _variant(path, **sim):
+    scn = scenario.load(path)
+    return dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, **sim))
+
+
+def test_objective_gradient_matches_central_differences(x64):
+    scn = _variant(EXAMPLES / "corridor_train.toml", duration=0.6, precision="float64")
+    obj = Objective(scn, 1)
+    p0 = scn.placements[None].copy()
+    p0[0, 0] += (0.3, -0.4)  # off the saved placement, so the pull's direction is generic
+    loss, grad = obj.value_and_grad(p0)
+    assert np.all(np.isfinite(grad)) and np.abs(grad).max() > 1e-6
+    h = 1e-5
+    fd = np.zeros_like(p0)
+    for idx in np.ndindex(p0.shape[1:]):
+        up, down = p0.copy(), p0.copy()
+        up[(0, *idx)] += h
+        down[(0, *idx)] -= h
+        fd[(0, *idx)] = (obj.value(up)[0] - obj.value(down)[0]) / (2 * h)
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-9)
+    assert loss[0] == pytest.approx(obj.value(p0)[0], rel=1e-12)
+
+
+def test_sampling_methods_are_reproducible_and_count_their_rollouts():
+    scn = _variant(EXAMPLES / "corridor_train.toml", duration=2.0)
+    for method in ("random", "cem"):
+        a = tune(scn, method=method, starts=4, iters=2, seed=3)
+        b = tune(scn, method=method, starts=4, iters=2, seed=3)
+        assert a.best_placement == b.best_placement and a.history == b.history
+        # every iterate: 4 objective rollouts and 4 exact-law judgements
+        assert a.rollouts == 2 * 4 * 2 and [h["rollouts"] for h in a.history] == [8, 16]
+        c = tune(scn, method=method, starts=4, iters=2, seed=4)
+        assert c.best_placement != a.best_placement
+
+
+def test_adam_rejects_non_finite_iterates_and_keeps_the_others():
+    scn = _variant(EXAMPLES / "corridor_train.toml", duration=1.0)
+    obj = Objective(scn, 2)
+    from planning.tune import _adam, _Tracker
+
+    start = np.stack([scn.placements, scn.placements + 0.5])
+    start[1, 0, 0] = np.nan
+    tracker = _Tracker(obj, None)
+    final, rejected = _adam(obj, tracker, start, iters=2, lr=0.1, clip=1.0)
+    assert rejected == 2  # the NaN start, at both iterations
+    assert np.isnan(final[1, 0, 0])  # left where it was, never used
+    assert np.all(np.isfinite(final[0])) and not np.allclose(final[0], start[0])  # the other one moved
+    assert all(np.isfinite(h["loss"]) for h in tracker.history)
+
+
+def test_tune_cli_writes_a_scenario_that_evaluate_runs(tmp_path, capsys):
+    scn = _variant(EXAMPLES / "corridor_train.toml", duration=2.0)
+    src = tmp_path / "short.toml"
+    scenario.dump(scn, src)
+    out, report, plot = tmp_path / "tuned.toml", tmp_path / "report.json", tmp_path / "conv.png"
+    argv = ["tune", str(src), "--method", "cem", "--starts", "4", "--iters", "2", "--seed", "0", "--quiet"]
+    assert cli.main([*argv, "--out", str(out), "--report", str(report), "--plot", str(plot)]) == 0
+    rep = json.loads(report.read_text())
+    assert {
+        "method",
+        "starts",
+        "iters",
+        "rollouts",
+        "wall_s",
+        "compile_s",
+        "success",
+        "best_placement",
+        "best_metrics",
+        "history",
+    } <= set(rep)
+    assert rep["method"] == "cem" and len(rep["history"]) == 2
+    assert {"iter", "loss", "success_rate"} <= set(rep["history"][0])
+    tuned = scenario.load(out)
+    np.testing.assert_allclose(tuned.placements, rep["best_placement"])
+    assert plot.stat().st_size > 5000
+    assert cli.main(["evaluate", str(out), "--quiet"]) == 0
+    assert cli.main(["tune", str(src), "--starts", "0", "--quiet"]) == 2
+    assert "--starts must be at least 1" in capsys.readouterr().err
+    assert set(METHODS) == {"adam", "random", "cem", "hybrid"}
