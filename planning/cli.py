@@ -398,6 +398,7 @@ def cmd_tune(args):
             seed=args.seed,
             initial=initial,
             progress=progress,
+            stop_on_success=args.until_success,
         )
     except ValueError as err:
         raise BadInput(f"{path}: {err}") from None
@@ -471,6 +472,7 @@ def build_parser():
     tn.add_argument("--out", metavar="FILE", help="the scenario with the tuned targets.placements (TOML)")
     tn.add_argument("--report", metavar="FILE", help="JSON report: budget, best placement and metrics, history")
     tn.add_argument("--plot", metavar="FILE", help="convergence plot (PNG): loss and success rate against rollouts")
+    tn.add_argument("--until-success", action="store_true", help="stop at the first passing iterate")
     tn.add_argument("--quiet", action="store_true", help="no progress bar")
     tn.set_defaults(func=cmd_tune)
     rd = sub.add_parser("render", help="draw the world and its rollouts (PNG, GIF or MP4)")

@@ -61,7 +61,7 @@ class TuneResult:
 
     method: str
     starts: int
-    iters: int
+    iters: int  # iterations run (fewer than asked when stopped at the first success)
     rollouts: int
     wall_s: float
     compile_s: float
@@ -180,8 +180,10 @@ def _clip_rows(grads, clip):
 class _Tracker:
     """Budget, best iterate, first success and the history of a run."""
 
-    def __init__(self, objective, progress):
+    def __init__(self, objective, progress, stop_on_success=False):
         self.objective = objective
+        self.stop_on_success = bool(stop_on_success)
+        self.done = False
         self.rollouts = 0
         self.best = None  # (not success, loss, placement, metrics)
         self.history = []
@@ -200,6 +202,7 @@ class _Tracker:
                 self.best = (key[0], key[1], np.array(placements[k]), metrics[k])
         if ok.any() and self.first_success is None:
             self.first_success = (self.rollouts, time.perf_counter() - self.t0)
+        self.done = self.stop_on_success and self.first_success is not None
         entry = {
             "iter": it,
             "loss": float(np.min(finite)),
@@ -228,6 +231,8 @@ def _adam(objective, tracker, placements, iters, lr, clip, first_iter=0):
     losses, grads = objective.value_and_grad(placements)
     for it in range(first_iter, first_iter + iters):
         tracker.record(it, placements, losses, extra_rollouts=len(placements))
+        if tracker.done:
+            break
         grads, norms = _clip_rows(grads, clip)
         bad = ~np.isfinite(losses) | ~np.all(np.isfinite(grads), axis=(1, 2)) | (norms > _MAX_GRAD_NORM)
         rejected += int(bad.sum())
@@ -251,6 +256,9 @@ def _cem(objective, tracker, mean, std, iters, rng, elite_fraction=0.2, first_it
         losses = objective.value(samples)
         metrics = tracker.record(it, samples, losses, extra_rollouts=pop)
         ok = np.array([m["success"] for m in metrics])
+        if tracker.done:
+            elites = samples[np.argsort(~ok, kind="stable")[:n_elite]]
+            break
         order = np.lexsort((np.where(np.isfinite(losses), losses, np.inf), ~ok))
         elites = samples[order[:n_elite]]
         mean = elites.mean(axis=0)
@@ -258,7 +266,9 @@ def _cem(objective, tracker, mean, std, iters, rng, elite_fraction=0.2, first_it
     return mean, std, elites
 
 
-def tune(scenario, *, method=None, starts=None, iters=None, seed=None, initial=None, progress=None) -> TuneResult:
+def tune(
+    scenario, *, method=None, starts=None, iters=None, seed=None, initial=None, progress=None, stop_on_success=False
+) -> TuneResult:
     """Tune the target placements of ``scenario``.
 
     Args:
@@ -269,6 +279,7 @@ def tune(scenario, *, method=None, starts=None, iters=None, seed=None, initial=N
       seed: of the starting spread and of the sampling methods.
       initial: ``(n_subgoals, 2)`` where to start (default: the scenario's placements).
       progress: ``progress(entry)`` after every iteration (``entry``: a history dict).
+      stop_on_success: stop at the first iterate that the exact laws judge a success.
     """
     cfg = scenario.tune
     method = method or cfg.method
@@ -281,7 +292,7 @@ def tune(scenario, *, method=None, starts=None, iters=None, seed=None, initial=N
         raise ValueError(f"starts and iters must be positive, got {starts} and {iters}")
     rng = np.random.default_rng(seed)
     objective = Objective(scenario, starts)
-    tracker = _Tracker(objective, progress)
+    tracker = _Tracker(objective, progress, stop_on_success)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     rejected = 0
     if method == "adam":
@@ -296,6 +307,8 @@ def tune(scenario, *, method=None, starts=None, iters=None, seed=None, initial=N
                 else (base[None] + cfg.spread * rng.standard_normal((starts, *base.shape)))
             )
             tracker.record(it, samples, objective.value(samples), extra_rollouts=starts)
+            if tracker.done:
+                break
     elif method == "cem":
         _cem(objective, tracker, base.copy(), np.full(base.shape, cfg.spread), iters, rng)
     else:  # hybrid
@@ -303,7 +316,7 @@ def tune(scenario, *, method=None, starts=None, iters=None, seed=None, initial=N
         mean, std, elites = _cem(objective, tracker, base.copy(), np.full(base.shape, cfg.spread), n_cem, rng)
         seeds = np.concatenate([elites, mean[None] + std[None] * rng.standard_normal((starts, *base.shape))])[:starts]
         seeds[0] = tracker.best[2]
-        if iters - n_cem > 0:
+        if iters - n_cem > 0 and not tracker.done:
             _, rejected = _adam(objective, tracker, seeds, iters - n_cem, cfg.learning_rate, cfg.clip, first_iter=n_cem)
     wall = time.perf_counter() - tracker.t0
     best = tracker.best
@@ -311,7 +324,7 @@ def tune(scenario, *, method=None, starts=None, iters=None, seed=None, initial=N
     return TuneResult(
         method=method,
         starts=starts,
-        iters=iters,
+        iters=len(tracker.history),
         rollouts=tracker.rollouts,
         wall_s=wall,
         compile_s=objective.compile_s + (objective.exact.compile_s or 0.0),

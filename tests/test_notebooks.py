@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NAMES = ("01_corridor.ipynb", "02_hills_rover.ipynb")
+NAMES = ("01_corridor.ipynb", "02_hills_rover.ipynb", "03_target_tuning.ipynb")
 
 
 def code_cells(name):
@@ -92,3 +92,14 @@ def test_hills_rover_notebook_compares_articulated_and_rigid_rovers(monkeypatch)
     own = ns["contact"]["rover6"].all(axis=2).mean(axis=1)
     assert np.all(own >= ns["contact_fraction"]["rover6"] - 0.02)
     np.testing.assert_allclose(own, ns["contact_fraction"]["rover6"], atol=0.2)
+
+
+def test_target_tuning_notebook_compares_methods_from_a_failing_start(monkeypatch):
+    ns = run_notebook("03_target_tuning.ipynb", monkeypatch)
+    assert not ns["failing"]["success"]  # the targets on the subgoals jam the train
+    results = ns["results"]
+    assert set(results) == {"adam", "cem", "random"}
+    for r in results.values():
+        assert r.rollouts == 2 * ns["STARTS"] * len(r.history)  # objective rollouts + exact judgements
+    # the tuned plan drawn is the one the exact laws judged again
+    assert ns["tuned"]["success"] == ns["best"].success

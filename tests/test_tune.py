@@ -94,3 +94,48 @@ def test_tune_cli_writes_a_scenario_that_evaluate_runs(tmp_path, capsys):
     assert cli.main(["tune", str(src), "--starts", "0", "--quiet"]) == 2
     assert "--starts must be at least 1" in capsys.readouterr().err
     assert set(METHODS) == {"adam", "random", "cem", "hybrid"}
+
+
+def test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory():
+    import jax.numpy as jnp
+
+    def temp_mib(duration, checkpoint):
+        scn = _variant(EXAMPLES / "corridor_train.toml", duration=duration)
+        obj = Objective(scn, 64, checkpoint=checkpoint)
+        compiled = obj._value_and_grad.lower(jnp.zeros((64, 2, 2), jnp.float32)).compile()
+        return compiled.memory_analysis().temp_size_in_bytes / 2**20
+
+    long = temp_mib(20.0, True)  # 20,000 steps, 2,000 checkpointed samples
+    plain = temp_mib(5.0, False)  # 5,000 steps, every residual kept
+    # measured: 66 MiB against 4.7 GiB; the carry of each sample is what a checkpointed gradient keeps
+    assert long < 256
+    assert plain > 10 * long
+
+
+def _judged(scn, placement):
+    from planning.evaluate import Evaluator
+    from planning.world import build_world
+
+    tuned = scenario.with_placements(scn, placement)
+    (m,), _ = Evaluator(build_world(tuned), batch_size=1).chunk(tuned.placements[None])
+    return m
+
+
+def test_tune_gets_the_train_through_the_corridor_from_a_failing_placement():
+    scn = scenario.load(EXAMPLES / "corridor_train.toml")
+    failing = np.array([g.position for g in scn.subgoals])  # the targets on the subgoals jam the train
+    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=0.3, learning_rate=0.3))
+    res = tune(scn, method="adam", starts=8, iters=4, seed=0, initial=failing, stop_on_success=True)
+    assert res.success and res.first_success_rollouts is not None
+    m = _judged(scn, res.best_placement)  # what `physplan evaluate` says of the tuned file
+    assert m["success"] and m["subgoals_reached"] == 2
+
+
+def test_tune_gets_the_rover_past_the_rock():
+    scn = scenario.load(EXAMPLES / "hills_rover6.toml")  # its subgoal placement stops in the rock's safety distance
+    assert not _judged(scn, scn.placements)["success"]
+    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=0.5, learning_rate=0.2))
+    res = tune(scn, method="hybrid", starts=8, iters=6, seed=0, stop_on_success=True)
+    assert res.success
+    m = _judged(scn, res.best_placement)
+    assert m["success"] and m["min_obstacle_clearance"] > 0

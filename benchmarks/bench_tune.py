@@ -1,0 +1,183 @@
+"""Tuning target placements: rollouts and wall time to the first passing placement, per method.
+
+    python benchmarks/bench_tune.py --json [--seeds 5] [--starts 8] [--iters 8]
+
+One JSON line per (scenario, method): ``{"scenario", "method",
+"rollouts_to_first_success", "wall_s_to_first_success", "final_success",
+"peak_rss_mb", ...}``, medians over the seeds (``null`` when fewer than half
+the seeds found a success; ``final_success`` is the fraction of seeds that
+did). Every run starts from a failing placement (``STARTS``: the first
+target too early in the turn, so the train jams on the inner rock) of
+``corridor_train.toml`` and of an S-bend variant of it (a second turn to the
+right past a third rock), with the starts spread by 5 cm, stops at the first
+iterate the exact laws judge a success, and counts rollouts the same way for
+every method (see :mod:`planning.tune`); adam's learning rate is 0.3 m.
+Each (scenario, method) runs in its own process, so ``peak_rss_mb`` is its
+own peak resident memory, compile included.
+
+A last line ``{"case": "gradient_memory", ...}`` is the peak memory of one
+gradient through 20,000 steps at 64 starts (checkpointed per sample).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import multiprocessing as mp
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+METHODS = ("adam", "cem", "random", "hybrid")
+
+
+def scenarios():
+    from planning import scenario
+
+    base = scenario.load(ROOT / "examples" / "corridor_train.toml")
+    base = dataclasses.replace(base, targets=dataclasses.replace(base.targets, placements=None))
+    sbend = dataclasses.replace(
+        base,
+        name="corridor-sbend",
+        sim=dataclasses.replace(base.sim, duration=40.0),
+        channel=dataclasses.replace(base.channel, centerline=((-7.0, 0.0), (5.0, 0.0), (5.0, 7.0), (12.0, 7.0))),
+        obstacles=(*base.obstacles, scenario.Obstacle(center=(6.2, 5.5), radius=0.5)),
+        subgoals=(
+            base.subgoals[0],
+            scenario.Subgoal(position=(5.0, 7.0), tolerance=1.0),
+            scenario.Subgoal(position=(11.0, 7.0), tolerance=0.6),
+        ),
+    )
+    return {"corridor_train": base, "corridor_sbend": sbend}
+
+
+# Failing starts: the first target at (3, 0) turns the train too early and it jams on the inner rock;
+# the spread of the starts is kept small (5 cm) so that the methods have to move them.
+STARTS = {
+    "corridor_train": [[3.0, 0.0], [5.0, 8.5]],
+    "corridor_sbend": [[3.0, 0.0], [5.0, 7.0], [11.5, 7.0]],
+}
+
+
+def _peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _run_case(args, queue):
+    from mass_net import parallel
+
+    parallel.use_host_cores()
+    import numpy as np
+
+    from planning import tune as tune_lib
+
+    name, method, seeds, starts, iters, spread = args
+    scn = scenarios()[name]
+    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=spread, learning_rate=0.3))
+    initial = np.asarray(STARTS[name])
+    rows = []
+    for seed in range(seeds):
+        res = tune_lib.tune(
+            scn, method=method, starts=starts, iters=iters, seed=seed, initial=initial, stop_on_success=True
+        )
+        rows.append(
+            {
+                "seed": seed,
+                "success": res.success,
+                "rollouts": res.first_success_rollouts,
+                "wall_s": res.first_success_wall_s,
+                "total_rollouts": res.rollouts,
+                "total_wall_s": res.wall_s,
+                "rejected": res.rejected,
+            }
+        )
+    queue.put({"rows": rows, "peak_rss_mb": _peak_mb()})
+
+
+def _memory_case(queue):
+    from mass_net import parallel
+
+    parallel.use_host_cores()
+    import numpy as np
+
+    from planning.tune import Objective
+
+    scn = scenarios()["corridor_train"]
+    scn = dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=20.0))
+    obj = Objective(scn, 64)
+    placements = scn.placements[None] + 0.3 * np.random.default_rng(0).standard_normal((64, 2, 2))
+    t0 = time.perf_counter()
+    _, grads = obj.value_and_grad(placements)
+    queue.put(
+        {
+            "case": "gradient_memory",
+            "steps": scn.sim.steps,
+            "starts": 64,
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "peak_rss_mb": round(_peak_mb()),
+            "finite_gradients": int(np.all(np.isfinite(grads), axis=(1, 2)).sum()),
+        }
+    )
+
+
+def _in_process(target, *args):
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=target, args=(*args, queue) if args else (queue,))
+    proc.start()
+    out = queue.get()
+    proc.join()
+    return out
+
+
+def _median(values):
+    found = [v for v in values if v is not None]
+    if len(found) * 2 < len(values) or not found:
+        return None
+    return statistics.median(found)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--starts", type=int, default=8)
+    parser.add_argument("--iters", type=int, default=8)
+    parser.add_argument("--spread", type=float, default=0.05, help="m, of the starts and sampling methods")
+    parser.add_argument("--only", choices=["corridor_train", "corridor_sbend", "memory"])
+    parser.add_argument("--methods", default=",".join(METHODS))
+    args = parser.parse_args()
+    names = ["corridor_train", "corridor_sbend"] if args.only in (None,) else [args.only]
+    for name in names:
+        if name == "memory":
+            continue
+        for method in args.methods.split(","):
+            out = _in_process(_run_case, (name, method, args.seeds, args.starts, args.iters, args.spread))
+            rows = out["rows"]
+            line = {
+                "scenario": name,
+                "method": method,
+                "rollouts_to_first_success": _median([r["rollouts"] for r in rows]),
+                "wall_s_to_first_success": _median([r["wall_s"] for r in rows]),
+                "final_success": sum(r["success"] for r in rows) / len(rows),
+                "peak_rss_mb": round(out["peak_rss_mb"]),
+                "seeds": len(rows),
+                "starts": args.starts,
+                "iters": args.iters,
+                "spread": args.spread,
+                "runs": rows,
+            }
+            print(json.dumps(line) if args.json else line, flush=True)
+    if args.only in (None, "memory"):
+        out = _in_process(_memory_case)
+        print(json.dumps(out) if args.json else out, flush=True)
+
+
+if __name__ == "__main__":
+    main()
