@@ -1,12 +1,14 @@
-"""planning: scenarios, generalized obstacles, physical targets, metrics and batch evaluation.
+"""planning: scenarios, generalized obstacles, physical targets, metrics, batch evaluation and tuning.
 
 A plan SP = (C, g1 ... gn) (a safe channel and subgoals) becomes a world
 (:func:`planning.world.build_world`): the vehicle's network, the terrain's
 balls, the channel's borders and the real obstacles as generalized obstacles,
 and one physical target per subgoal. :class:`planning.evaluate.Evaluator`
 rolls out thousands of target placements at once and
-:mod:`planning.metrics` judges them; ``physplan`` (:mod:`planning.cli`) is the
-command line.
+:mod:`planning.metrics` judges them; :mod:`planning.tune` moves the placements
+by gradient (or CEM, random search) until the vehicle passes;
+:mod:`planning.render` draws worlds and rollouts; ``physplan``
+(:mod:`planning.cli`) is the command line.
 """
 
 from planning import evaluate, metrics, obstacles, scenario, targets, world
