@@ -128,13 +128,18 @@ def _load_scenario(arg):
         raise BadInput(str(err)) from None
 
 
-def _world(scn, path):
-    import jax
+def _enable_precision(scn):
+    """float64 scenarios need JAX's x64 mode, switched on before anything is built."""
+    if scn.sim.precision == "float64":
+        import jax
 
+        jax.config.update("jax_enable_x64", True)
+
+
+def _world(scn, path):
     from planning.world import WorldError, build_world
 
-    if scn.sim.precision == "float64":
-        jax.config.update("jax_enable_x64", True)
+    _enable_precision(scn)
     try:
         return build_world(scn)
     except WorldError as err:
@@ -355,11 +360,8 @@ def cmd_render(args):
     world = _world(scn, path)
     ev = Evaluator(world, batch_size=min(args.batch_size, placements.shape[0]), record_every=args.record_every)
     metrics, records = ev.evaluate(placements)
-    from planning.evaluate import PlanRecords
-
-    merged = PlanRecords(records[0].time, np.concatenate([r.positions for r in records]), records[0].masses)
     try:
-        written = render.render(world, args.out, metrics=metrics, records=merged, placements=placements)
+        written = render.render(world, args.out, metrics=metrics, records=records, placements=placements)
     except ValueError as err:
         raise BadInput(f"{args.out}: {err}") from None
     print(f"wrote {written}")
@@ -388,8 +390,8 @@ def cmd_tune(args):
         bar.set_postfix(best_loss=f"{entry['best_loss']:.4g}", success=f"{entry['success_rate']:.2f}")
         bar.update(1)
 
-    _world(scn, path)  # refuses an unstable or too large world with exit 2 before any compile
-    try:
+    _enable_precision(scn)
+    try:  # an unstable or too large world is refused (WorldError, a ValueError) before any compile
         result = tune_lib.tune(
             scn,
             method=args.method,

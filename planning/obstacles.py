@@ -31,7 +31,7 @@ import numpy as np
 
 from mass_net import laws
 from mass_net import network as network_lib
-from mass_net.contacts import ContactGrid
+from mass_net.contacts import ContactGrid, _sum_leading
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW
 
 __all__ = ["GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]
@@ -188,11 +188,8 @@ class GeneralizedObstacles:
         g, _, u = laws._buttress_magnitude(
             d, dv, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
         )
-        fx, fy = -g * u[0], -g * u[1]  # pushes the hull ball away
-        total_x, total_y = fx[0], fy[0]
-        for k in range(1, fx.shape[0]):
-            total_x, total_y = total_x + fx[k], total_y + fy[k]
-        return (total_x, total_y), flags
+        # pushes the hull ball away; summed over the candidates as slices (see contacts._sum_leading)
+        return (_sum_leading(-g * u[0]), _sum_leading(-g * u[1])), flags
 
     def __call__(self, x, v, params_k, step):
         """The force hook: ``(force (dim, n, *batch), flags)`` in the kernel layout."""

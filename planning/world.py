@@ -203,16 +203,12 @@ def _rocks(scenario, surface):
     return np.asarray(centers), np.asarray(radii)
 
 
-def _start_height(scenario, vehicle_kind, spec, surface):
-    """Height of the start so that the wheels begin just above the ground under them."""
-    probe = NetworkBuilder(3)
-    (x, y), heading = scenario.vehicle.start, scenario.vehicle.heading
-    vehicle = vehicles.build(vehicle_kind, probe, spec, start=(x, y, 0.0), heading=heading)
-    pos = probe.positions()
-    wheels = pos[vehicle.wheels]
+def _start_height(vehicle, positions, surface, start):
+    """Lift (m) that puts the wheels of ``vehicle``, built at ``positions`` at z = 0, just above the ground."""
+    wheels = positions[vehicle.wheels]
     ground = surface.height(wheels[:, 0], wheels[:, 1])
     if not np.all(np.isfinite(ground)):
-        raise WorldError("vehicle.start", f"the vehicle at ({x:g}, {y:g}) is not over the terrain")
+        raise WorldError("vehicle.start", f"the vehicle at ({start[0]:g}, {start[1]:g}) is not over the terrain")
     # each wheel's bottom sits at its hub minus its radius; lift the whole vehicle above the highest ground
     bottoms = wheels[:, 2] - vehicle.wheel_radius
     return float(np.max(ground - bottoms)) + _SETTLE_LIFT
@@ -238,13 +234,16 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
     b = NetworkBuilder(dim, dtype=dtype)
     terrain = None
     if dim == 3:
-        probe = vehicles.build(kind, NetworkBuilder(3), spec)
+        # the vehicle at ground level first: its wheel size sizes the terrain balls, its wheels' footprint the start
+        probe_builder = NetworkBuilder(3)
+        (x, y), heading = scenario.vehicle.start, scenario.vehicle.heading
+        probe = vehicles.build(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
         try:
             terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)))
         except (ValueError, MemoryError) as err:
             raise WorldError("terrain", str(err)) from None
-        z0 = _start_height(scenario, kind, spec, terrain.surface)
-        start = (*scenario.vehicle.start, z0)
+        z0 = _start_height(probe, probe_builder.positions(), terrain.surface, (x, y))
+        start = (x, y, z0)
     else:
         start = tuple(scenario.vehicle.start)
     vehicle = vehicles.build(kind, b, spec, start=start, heading=scenario.vehicle.heading)

@@ -122,3 +122,12 @@ def test_default_scenario_is_the_corridor_and_passes(capsys):
     assert cli.main(["evaluate", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "corridor-train" in out and "success rate     1.000" in out
+
+
+def test_render_draws_the_rollouts(tmp_path, capsys):
+    scn_path = _short_corridor(tmp_path)
+    out = tmp_path / "plans.png"
+    assert cli.main(["render", str(scn_path), "--sample", "3", "--batch-size", "2", "--out", str(out)]) == 0
+    assert out.stat().st_size > 20_000 and f"wrote {out}" in capsys.readouterr().out
+    assert cli.main(["render", str(scn_path), "--out", str(tmp_path / "plans.bmp")]) == 2
+    assert ".bmp" in capsys.readouterr().err
