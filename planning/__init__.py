@@ -7,6 +7,8 @@ and one physical target per subgoal. :class:`planning.evaluate.Evaluator`
 rolls out thousands of target placements at once and
 :mod:`planning.metrics` judges them; :mod:`planning.tune` moves the placements
 by gradient (or CEM, random search) until the vehicle passes;
+:mod:`planning.teleop` lets a (simulated) operator drive a target through
+the force-feedback device (:mod:`haptics`);
 :mod:`planning.render` draws worlds and rollouts; ``physplan``
 (:mod:`planning.cli`) is the command line.
 """

@@ -3,7 +3,9 @@
 ``physplan evaluate [SCENARIO]``: roll out a batch of target placements and judge them;
 ``physplan check SCENARIO``: validate a scenario and describe its world;
 ``physplan tune SCENARIO``: move the target placements until the vehicle passes;
-``physplan render SCENARIO --out FILE``: draw the world and its rollouts.
+``physplan render SCENARIO --out FILE``: draw the world and its rollouts;
+``physplan haptics analyze | teleop | tune-gains``: the force-feedback device
+(:mod:`planning.haptics_cli`).
 
 Exit status: 0 when the command completed (whatever the plans' success), 2 for
 bad input (a scenario, a placements file, an option; the message names the
@@ -483,6 +485,9 @@ def build_parser():
     rd.add_argument("--out", required=True, metavar="FILE", help=".png, .pdf, .svg, .gif or .mp4")
     rd.add_argument("--record-every", type=float, default=0.1, metavar="S", help="seconds between frames")
     rd.set_defaults(func=cmd_render)
+    from planning import haptics_cli
+
+    haptics_cli.add_parser(sub)
     return parser
 
 

@@ -52,6 +52,11 @@ def _pull_external(world, placements_k, weights, x, v):
     ref = _mean_rows(x, world.vehicle.reference)
     vref = _mean_rows(v, world.vehicle.reference)
     fx, fy = targets_lib.pull_force(world.targets, placements_k, weights, ref[:2], vref[:2])
+    return _spread_pull(world, fx, fy, x)
+
+
+def _spread_pull(world, fx, fy, x):
+    """A horizontal force ``(fx, fy)`` on the reference point, shared by the pull masses: ``(dim, n, *batch)``."""
     pull = np.asarray(world.vehicle.pull)
     share = 1.0 / len(pull)
     rows = [fx * share, fy * share] + [jnp.zeros_like(fx)] * (x.shape[0] - 2)

@@ -1030,11 +1030,11 @@ def loads(text: str, *, path=None) -> Scenario:
     return from_dict(raw, path=path)
 
 
-def load(path) -> Scenario:
-    """Read and validate the scenario file ``path``.
+def read_toml(path) -> dict:
+    """The parsed TOML file ``path``.
 
     Raises:
-      ScenarioError: a missing or unreadable file, invalid TOML, or every problem of the scenario.
+      ScenarioError: a missing or unreadable file, not UTF-8, or invalid TOML (with its line and column).
     """
     path = Path(path)
     try:
@@ -1042,14 +1042,26 @@ def load(path) -> Scenario:
     except FileNotFoundError:
         raise ScenarioError(path, [Problem("", "no such file")]) from None
     except IsADirectoryError:
-        raise ScenarioError(path, [Problem("", "is a folder, not a scenario file")]) from None
+        raise ScenarioError(path, [Problem("", "is a folder, not a TOML file")]) from None
     except OSError as error:
         raise ScenarioError(path, [Problem("", f"could not be read: {error.strerror or error}")]) from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
         raise ScenarioError(path, [Problem("", f"not UTF-8 text (TOML files are UTF-8): {error}")]) from None
-    return loads(text, path=path)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(path, [Problem("", f"invalid TOML: {error}")]) from None
+
+
+def load(path) -> Scenario:
+    """Read and validate the scenario file ``path``.
+
+    Raises:
+      ScenarioError: a missing or unreadable file, invalid TOML, or every problem of the scenario.
+    """
+    return from_dict(read_toml(path), path=path)
 
 
 # -- writing ------------------------------------------------------------------

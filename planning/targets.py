@@ -33,7 +33,7 @@ import numpy as np
 
 from mass_net import laws
 
-__all__ = ["TargetLaw", "advance_progress", "mixture", "pull_force"]
+__all__ = ["TargetLaw", "advance_progress", "mixture", "pull_force", "target_forces"]
 
 
 class TargetLaw:
@@ -102,6 +102,26 @@ def mixture(q):
     return [w / total for w in weights]
 
 
+def target_forces(law: TargetLaw, placements, ref_xy):
+    """Each target's saturated spring pull ``[(fx_i, fy_i)]`` on the reference point (N), no damping.
+
+    Args:
+      placements: ``(n_subgoals, 2, *batch)`` target positions (m).
+      ref_xy: ``(x, y)`` of the reference point (m).
+    """
+    out = []
+    for i in range(law.n_subgoals):
+        d = (placements[i, 0] - ref_xy[0], placements[i, 1] - ref_xy[1])
+        r, u = laws._direction(d)
+        pull = law.stiffness * r
+        if law.smooth:
+            pull = law.max_force * jnp.tanh(pull / law.max_force)
+        else:
+            pull = jnp.minimum(pull, law.max_force)
+        out.append((pull * u[0], pull * u[1]))
+    return out
+
+
 def pull_force(law: TargetLaw, placements, weights, ref_xy, vel_xy):
     """Horizontal pull ``(fx, fy)`` on the reference point (N).
 
@@ -112,14 +132,7 @@ def pull_force(law: TargetLaw, placements, weights, ref_xy, vel_xy):
     """
     fx = jnp.zeros_like(ref_xy[0])
     fy = jnp.zeros_like(ref_xy[0])
-    for i in range(law.n_subgoals):
-        d = (placements[i, 0] - ref_xy[0], placements[i, 1] - ref_xy[1])
-        r, u = laws._direction(d)
-        pull = law.stiffness * r
-        if law.smooth:
-            pull = law.max_force * jnp.tanh(pull / law.max_force)
-        else:
-            pull = jnp.minimum(pull, law.max_force)
-        fx = fx + weights[i] * pull * u[0]
-        fy = fy + weights[i] * pull * u[1]
+    for w, (px, py) in zip(weights, target_forces(law, placements, ref_xy)):
+        fx = fx + w * px
+        fy = fy + w * py
     return fx - law.damping * vel_xy[0], fy - law.damping * vel_xy[1]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NAMES = ("01_corridor.ipynb", "02_hills_rover.ipynb", "03_target_tuning.ipynb")
+NAMES = ("01_corridor.ipynb", "02_hills_rover.ipynb", "03_target_tuning.ipynb", "04_haptics.ipynb")
 
 
 def code_cells(name):
@@ -103,3 +103,41 @@ def test_target_tuning_notebook_compares_methods_from_a_failing_start(monkeypatc
         assert r.rollouts == 2 * ns["STARTS"] * len(r.history)  # objective rollouts + exact judgements
     # the tuned plan drawn is the one the exact laws judged again
     assert ns["tuned"]["success"] == ns["best"].success
+
+
+@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
+def test_haptics_notebook_shows_bandwidth_z_width_and_a_passive_teleoperated_corridor(monkeypatch):
+    ns = run_notebook("04_haptics.ipynb", monkeypatch)
+    assert ns["SMALL"] is True
+    # force response: the paper's 700-800 Hz, and the sampled plant at 44.1 kHz matches the closed form
+    assert 700 <= ns["bw"] <= 800
+    assert np.all(ns["mag_err"] < 0.02), ns["mag_err"]
+    assert np.all(np.isfinite(ns["H_slow"])) and len(ns["H_slow"]) == len(ns["SLOW_F"])
+    # Z-width: the null wall (K = B = 0) is passive, the stiffest one without virtual damping is not
+    passive = ns["passive"]
+    assert passive.shape == (ns["ZW_K"], ns["ZW_B"])
+    assert passive[0, 0]
+    assert not passive[-1, 0]
+    # the energy observer: a wall inside the analytic bound never gives energy back, one outside does
+    assert ns["E_inside_min"] >= -1e-6
+    assert ns["E_outside_min"] < -1e-3
+    # the teleoperated run reaches the goal, the hand feels the target, and the coupling stays passive
+    result = ns["result"]
+    assert result.metrics["success"], result.metrics["failure"]
+    assert result.metrics["time_to_goal"] < ns["s"].sim.duration
+    assert np.abs(result.trace["felt_force"]).max() > 0.01
+    assert result.trace["energy"].min() >= -1e-6
+    assert ns["reached"] is not None
+    # aiming into the inner corner jams the train, and the hand then feels the saturated pull
+    jam = ns["jam"]
+    assert not jam.metrics["success"]
+    assert jam.metrics["failure"].startswith("stopped short")
+    assert ns["jam_contact_late"] > 0.9
+    np.testing.assert_allclose(ns["felt_jam"][ns["late"]].mean(), ns["saturated"], rtol=0.02)
+    for run in (jam, ns["bad"]):
+        assert run.trace["energy"].min() >= -1e-6
+    # tuning improves transparency and keeps the gains inside the passivity bound
+    tuned = ns["tuned"]
+    assert tuned["final"] < tuned["initial"]
+    assert tuned["margin"] > 0
+    assert len(tuned["history"]) == ns["TUNE_ITERS"]

@@ -1,0 +1,531 @@
+"""``physplan haptics analyze | teleop | tune-gains``: the force-feedback device from the command line.
+
+``analyze [DEVICE.toml]``: the device's figures (force bandwidth into the
+default hand, stroke, peak force, largest passive wall stiffness, haptic
+rate); ``--bode`` and ``--z-width`` draw the plots.
+
+``teleop [SCENARIO] (--gesture FILE | --auto)``: a simulated operator drives
+the scenario's first target with the device; writes the metrics, the
+trajectories, the force felt at the hand and a PNG into ``--out``.
+
+``tune-gains [SCENARIO]``: virtual-coupling gains by gradient over a batch of
+randomized operators, inside the passivity margin; writes a device file
+with the tuned ``[coupling]``.
+
+Gesture files: ``.json`` with ``points`` (via points, ``[[x, y], ...]``) and
+``durations`` (seconds per segment) or ``speed`` (m/s), optional ``dwell``
+(s); or ``times`` and ``positions`` (a recorded trajectory). ``frame`` is
+``"world"`` (default: target positions in the world, m) or ``"handle"``
+(handle positions, m). ``.csv`` (columns ``t, x, y``, a header line
+allowed) and ``.npy`` (``(n, 3)``) are recorded trajectories in the world
+frame.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from planning.cli import EXIT_OK, BadInput, _json_clean, _load_scenario, _scenario_path, _world, atomic_write
+
+__all__ = ["add_parser", "load_gesture"]
+
+
+def _device_config(path):
+    from planning import device_file
+    from planning.scenario import ScenarioError
+
+    try:
+        return device_file.load(path)
+    except ScenarioError as err:
+        raise BadInput(str(err)) from None
+
+
+# -- analyze ---------------------------------------------------------------------------------------
+
+
+def analyze(config) -> dict:
+    """The figures ``physplan haptics analyze`` prints, for a :class:`~planning.device_file.DeviceConfig`."""
+    from haptics import analysis
+
+    dev = config.device
+    return {
+        "device": dev.name,
+        "bandwidth_hz": analysis.device_bandwidth(dev, config.hand),
+        "stroke_m": float(dev.stroke()[0]),
+        "peak_force_n": float(dev.peak_force()[0]),
+        "max_passive_stiffness_n_per_m": float(dev.max_passive_stiffness()[0]),
+        "haptic_rate_hz": dev.haptic_rate,
+        "delay_samples": dev.delay,
+        "effective_delay_s": dev.effective_delay(),
+        "handle_damping_n_s_per_m": float(dev.handle_damping()[0]),
+        "substeps": dev.substeps,
+    }
+
+
+def cmd_analyze(args):
+    from haptics import analysis
+
+    config = _device_config(args.device)
+    out = analyze(config)
+    dev = config.device
+    if args.bode:
+        f = np.logspace(0, 4, 400)
+        analysis.bode_plot(
+            f, analysis.force_response(dev, f, config.hand), args.bode, title=f"{dev.name}: commanded force to the hand"
+        )
+    if args.z_width:
+        k_max = float(dev.max_passive_stiffness()[0])
+        b_d = float(dev.handle_damping()[0])
+        k = np.linspace(0.0, 2.5 * k_max, 26)
+        b = np.linspace(0.0, 1.5 * b_d, 16)
+        passive = analysis.z_width(dev, k, b)
+        analysis.z_width_plot(k, b, passive, args.z_width, device=dev)
+        out["simulated_max_passive_stiffness_n_per_m"] = float(k[passive[:, 0]].max()) if passive[:, 0].any() else 0.0
+    if args.json:
+        print(json.dumps(_json_clean(out)))
+    else:
+        print(dev.describe())
+        print(f"  force bandwidth into the hand   {out['bandwidth_hz']:.0f} Hz")
+        print(f"  stroke at the handle            {1e3 * out['stroke_m']:.3g} mm")
+        print(f"  peak force at the handle        {out['peak_force_n']:.4g} N")
+        print(
+            f"  largest passive wall stiffness  {out['max_passive_stiffness_n_per_m']:.4g} N/m "
+            f"(b/r^2 = {out['handle_damping_n_s_per_m']:.3g} N*s/m, delay {1e3 * out['effective_delay_s']:.3g} ms)"
+        )
+        if "simulated_max_passive_stiffness_n_per_m" in out:
+            print(f"  ... by the energy observer      {out['simulated_max_passive_stiffness_n_per_m']:.4g} N/m")
+        for name in ("bode", "z_width"):
+            if getattr(args, name):
+                print(f"wrote {getattr(args, name)}")
+    return EXIT_OK
+
+
+# -- gestures --------------------------------------------------------------------------------------
+
+
+def load_gesture(path, workspace):
+    """A :class:`~haptics.operator.Gesture` in the handle frame from a gesture file (see the module docstring)."""
+    from haptics import operator
+
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"{path}: gesture file not found")
+    frame = "world"
+    try:
+        if path.suffix == ".json":
+            try:
+                raw = json.loads(path.read_text())
+            except json.JSONDecodeError as err:
+                raise BadInput(f"{path}: invalid JSON: {err}") from None
+            if not isinstance(raw, dict):
+                raise BadInput(f"{path}: expected a JSON object with 'points' or 'times' and 'positions'")
+            known = {"frame", "points", "durations", "speed", "dwell", "times", "positions"}
+            for key in raw:
+                if key not in known:
+                    raise BadInput(f"{path}: unknown key {key!r}; valid keys: {', '.join(sorted(known))}")
+            frame = raw.get("frame", "world")
+            if frame not in ("world", "handle"):
+                raise BadInput(f"{path}: frame: expected 'world' or 'handle', found {frame!r}")
+            if "points" in raw:
+                pts = _array(path, "points", raw["points"], 2)
+                if len(pts) < 2:
+                    raise BadInput(f"{path}: points: expected at least two [x, y] points, found {len(pts)}")
+                if ("durations" in raw) == ("speed" in raw):
+                    raise BadInput(f"{path}: give one of 'durations' (s per segment) and 'speed' (m/s)")
+                dwell = _number(path, "dwell", raw.get("dwell", 0.0), ge=0.0)
+                pts_h = pts if frame == "handle" else workspace.to_handle(pts)
+                if "durations" in raw:
+                    d = np.atleast_1d(np.asarray(raw["durations"], dtype=object))
+                    d = np.asarray([_number(path, f"durations[{i}]", v, gt=0.0) for i, v in enumerate(d)])
+                    if len(d) not in (1, len(pts) - 1):
+                        raise BadInput(
+                            f"{path}: durations: expected {len(pts) - 1} values (one per segment), found {len(d)}"
+                        )
+                    return operator.minimum_jerk(pts_h, durations=np.broadcast_to(d, (len(pts) - 1,)), dwell=dwell)
+                speed = _number(path, "speed", raw["speed"], gt=0.0)
+                world_len = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+                if frame == "handle":
+                    world_len = world_len * workspace.scale
+                return operator.minimum_jerk(pts_h, durations=np.maximum(world_len / speed, 1e-3), dwell=dwell)
+            if "times" not in raw or "positions" not in raw:
+                raise BadInput(f"{path}: expected 'points' (via points) or 'times' and 'positions' (a recording)")
+            times = _array(path, "times", raw["times"], None)
+            pos = _array(path, "positions", raw["positions"], 2)
+        elif path.suffix in (".csv", ".npy"):
+            if path.suffix == ".npy":
+                data = np.load(path, allow_pickle=False)
+            else:
+                text = path.read_text()
+                rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
+                if rows and not _is_float(rows[0][0]):
+                    rows = rows[1:]
+                try:
+                    data = np.asarray([[float(v) for v in r] for r in rows])
+                except ValueError as err:
+                    raise BadInput(f"{path}: expected numbers in columns t, x, y: {err}") from None
+            data = np.asarray(data, np.float64)
+            if data.ndim != 2 or data.shape[1] != 3 or len(data) < 1:
+                raise BadInput(f"{path}: expected columns t, x, y (shape (n, 3)), found shape {data.shape}")
+            times, pos = data[:, 0], data[:, 1:]
+        else:
+            raise BadInput(f"{path}: a gesture is .json, .csv or .npy, not '{path.suffix}'")
+    except (OSError, ValueError) as err:
+        if isinstance(err, BadInput):
+            raise
+        raise BadInput(f"{path}: cannot read the gesture: {err}") from None
+    if len(times) != len(pos):
+        raise BadInput(f"{path}: {len(times)} times for {len(pos)} positions")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(pos))):
+        raise BadInput(f"{path}: times and positions must be finite numbers")
+    if np.any(np.diff(times) <= 0):
+        i = int(np.argmax(np.diff(times) <= 0)) + 1
+        raise BadInput(f"{path}: times must increase strictly (times[{i}] = {times[i]!r} after {times[i - 1]!r})")
+    if times[0] < 0:
+        raise BadInput(f"{path}: times must start at 0 or later, found {times[0]!r}")
+    pos_h = pos if frame == "handle" else workspace.to_handle(pos)
+    if times[0] > 0:
+        times, pos_h = np.concatenate([[0.0], times]), np.vstack([pos_h[:1], pos_h])
+    return operator.recorded(times, pos_h)
+
+
+def _is_float(text):
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _number(path, key, value, *, gt=None, ge=None):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise BadInput(f"{path}: {key}: expected a finite number, found {value!r}")
+    if (gt is not None and not value > gt) or (ge is not None and not value >= ge):
+        bound = f"> {gt:g}" if gt is not None else f">= {ge:g}"
+        raise BadInput(f"{path}: {key}: expected a number {bound}, found {value!r}")
+    return float(value)
+
+
+def _array(path, key, value, width):
+    try:
+        arr = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        raise BadInput(f"{path}: {key}: expected numbers, found {value!r:.60}") from None
+    if width is None:
+        if arr.ndim != 1:
+            raise BadInput(f"{path}: {key}: expected a list of numbers, found shape {arr.shape}")
+    elif arr.ndim != 2 or arr.shape[1] != width:
+        raise BadInput(f"{path}: {key}: expected a list of [x, y] pairs, found shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise BadInput(f"{path}: {key}: expected finite numbers")
+    return arr
+
+
+# -- teleop ----------------------------------------------------------------------------------------
+
+
+def _teleop_setup(args, world, config):
+    from planning import teleop as teleop_lib
+
+    dev = config.device
+    if dev.n_modules != 2:
+        raise BadInput(
+            f"{config.path or 'device'}: device.kind: teleoperating a target needs a 2-DOF device "
+            f"(stick_2d), found {dev.name!r} with {dev.n_modules} DOF"
+        )
+    workspace = config.workspace or teleop_lib.default_workspace(world, dev)
+    coupling, scaled = teleop_lib.default_coupling(world, dev, workspace)
+    if config.workspace is None:
+        workspace = scaled
+    return workspace, config.coupling or coupling
+
+
+def cmd_teleop(args):
+    from planning import teleop as teleop_lib
+
+    path = _scenario_path(args.scenario)
+    scn = _load_scenario(args.scenario)
+    config = _device_config(args.device)
+    if args.gesture and args.auto:
+        raise BadInput("choose one of --gesture FILE and --auto")
+    if not args.gesture and not args.auto:
+        raise BadInput("give the operator's gesture: --gesture FILE, or --auto (to the scenario's first placement)")
+    if args.duration is not None and not args.duration > 0:
+        raise BadInput(f"--duration must be > 0, got {args.duration}")
+    if not args.speed > 0:
+        raise BadInput(f"--speed must be > 0, got {args.speed}")
+    world = _world(scn, path)
+    workspace, coupling = _teleop_setup(args, world, config)
+    if args.gesture:
+        gesture = load_gesture(args.gesture, workspace)
+    else:
+        gesture = teleop_lib.auto_gesture(world, config.device, workspace, speed=args.speed)
+    try:
+        result = teleop_lib.teleop(
+            world,
+            device=config.device,
+            gesture=gesture,
+            hand=config.hand,
+            workspace=workspace,
+            coupling=coupling,
+            duration=args.duration,
+        )
+    except ValueError as err:
+        raise BadInput(f"{args.gesture or path}: {err}") from None
+    summary = result.summary()
+    summary["scenario"] = str(path)
+    summary["metrics"] = result.metrics
+    out = Path(args.out)
+    tr = result.trace
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **tr)
+    atomic_write(out / "trace.npz", buf.getvalue())
+    lines = ["time_s,felt_x_n,felt_y_n,handle_x_m,handle_y_m,target_x_m,target_y_m"]
+    for row in zip(tr["time"], *tr["felt_force"].T, *tr["handle"].T, *tr["target"].T):
+        lines.append(",".join(f"{v:.6g}" for v in row))
+    atomic_write(out / "felt_force.csv", "\n".join(lines) + "\n")
+    atomic_write(out / "teleop.json", json.dumps(_json_clean(summary), indent=1))
+    teleop_plot(world, result, out / "teleop.png")
+    m = result.metrics
+    print(f"{scn.name}: {path}, first target driven through {config.device.name} at {config.device.haptic_rate:g} Hz")
+    print(
+        ("success" if m["success"] else f"no success ({m['failure']})")
+        + (f", time to goal {m['time_to_goal']:.2f} s" if m.get("time_to_goal") is not None else "")
+    )
+    print(
+        f"felt force: max {summary['max_felt_force_n']:.3g} N, rms {summary['rms_felt_force_n']:.3g} N "
+        f"(force scale {workspace.force_scale:.3g} N per world N); energy observer min "
+        f"{summary['min_energy_j']:.3g} J; passivity margin {summary['passivity_margin_n_s_per_m']:.3g} N*s/m"
+    )
+    print(
+        f"{summary['sim_seconds']:.1f} s simulated in {result.wall_s:.2f} s ({summary['realtime_factor']:.1f}x real "
+        f"time; compile {result.compile_s:.1f} s)"
+    )
+    print(f"wrote {out}/teleop.json, trace.npz, felt_force.csv, teleop.png")
+    return EXIT_OK
+
+
+def teleop_plot(world, result, path):
+    """Top view (vehicle path, target, device command) and the felt force over time, as a PNG (atomic)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from haptics.analysis import _save
+    from planning import render
+
+    tr = result.trace
+    fig, (ax, af) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1, 1.3]})
+    ref = np.asarray(world.vehicle.reference)
+    masses = list(np.asarray(world.vehicle.masses))
+    cols = [masses.index(i) for i in ref]
+    path_xy = tr["vehicle"][:, cols, :2].mean(axis=1)
+    box = render._extent(world, tr["target"][None], path_xy[:1])
+    render._channel_layer(ax, world, box, 0.6)
+    render._obstacle_layer(ax, world)
+    render._subgoal_layer(ax, world)
+    ax.plot(path_xy[:, 0], path_xy[:, 1], color="#c0392b", lw=1.6, label="vehicle")
+    ax.plot(tr["target"][:, 0], tr["target"][:, 1], color="#2c7fb8", lw=1.2, label="target (proxy)")
+    ax.plot(
+        tr["device_target"][:, 0], tr["device_target"][:, 1], color="#2c7fb8", lw=0.8, ls=":", label="device command"
+    )
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="lower left", fontsize="small")
+    m = result.metrics
+    ax.set_title(("passes" if m["success"] else f"fails: {m['failure']}")[:70], fontsize="medium")
+    t = tr["time"]
+    felt = tr["felt_force"]
+    af.plot(t, felt[:, 0], lw=0.8, label="felt x")
+    af.plot(t, felt[:, 1], lw=0.8, label="felt y")
+    af.plot(t, np.linalg.norm(felt, axis=1), color="black", lw=1.0, label="|felt|")
+    af.set_xlabel("time (s)")
+    af.set_ylabel("force at the hand (N)")
+    af.set_title(f"force felt at the hand ({result.device.name}, {result.device.haptic_rate:g} Hz)", fontsize="medium")
+    af.grid(alpha=0.3)
+    af.legend(fontsize="small")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+# -- tune-gains ------------------------------------------------------------------------------------
+
+
+def tuning_problem(world, config, workspace, coupling, *, operators, seed, duration=1.5):
+    """``(teleop, hands, gesture)`` for gain tuning: the target held against the targets' own law (a jammed vehicle)."""
+    import jax
+    import jax.numpy as jnp
+
+    from haptics import coupling as coupling_lib
+    from haptics import operator
+
+    dev = config.device
+    t = world.targets
+    env = coupling_lib.SpringWorld(
+        stiffness=t.stiffness, damping=t.damping, anchor=jnp.asarray(workspace.offset), dt=world.dt
+    )
+    tele = coupling_lib.Teleoperation(dev, env, workspace, coupling, start=np.asarray(workspace.offset))
+    hands = operator.random_hands(jax.random.PRNGKey(seed), operators)
+    rate = dev.haptic_rate
+    time_s = np.arange(int(round(duration * rate)) + 1) / rate
+    ramp = np.clip(time_s / 0.2, 0.0, 1.0)
+    amp = 0.2 * 0.5 * dev.stroke()
+    gesture = np.stack(
+        [amp[0] * np.sin(2 * np.pi * 1.5 * time_s) * ramp, amp[1] * np.sin(2 * np.pi * 0.9 * time_s) * ramp], axis=1
+    )
+    return tele, hands, gesture
+
+
+def cmd_tune_gains(args):
+    import tomli_w
+    from tqdm import tqdm
+
+    from haptics import analysis
+
+    path = _scenario_path(args.scenario)
+    scn = _load_scenario(args.scenario)
+    config = _device_config(args.device)
+    if args.operators < 1:
+        raise BadInput(f"--operators must be at least 1, got {args.operators}")
+    if args.iters < 1:
+        raise BadInput(f"--iters must be at least 1, got {args.iters}")
+    if not 0 < args.margin < 1:
+        raise BadInput(f"--margin must be in (0, 1), got {args.margin}")
+    world = _world(scn, path)
+    workspace, coupling = _teleop_setup(args, world, config)
+    try:
+        tele, hands, gesture = tuning_problem(
+            world, config, workspace, coupling, operators=args.operators, seed=args.seed
+        )
+    except ValueError as err:
+        raise BadInput(f"{config.path or path}: {err}") from None
+    bar = tqdm(total=args.iters, unit="iter", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
+
+    def progress(entry):
+        bar.set_postfix(error=f"{entry['error']:.4g}", k=f"{entry['stiffness']:.4g}", b=f"{entry['damping']:.3g}")
+        bar.update(1)
+
+    result = analysis.tune_gains(tele, hands, gesture, iters=args.iters, margin=args.margin, progress=progress)
+    bar.close()
+    tuned = result["coupling"]
+    energy = _observer_min(tele.with_coupling(tuned), hands, gesture)
+    report = {
+        "scenario": str(path),
+        "device": config.device.name,
+        "operators": args.operators,
+        "initial_coupling": _coupling_dict(coupling),
+        "tuned_coupling": _coupling_dict(tuned),
+        "workspace": {"scale": workspace.scale, "offset": list(workspace.offset), "force_scale": workspace.force_scale},
+        "initial_transparency_error": result["initial"],
+        "final_transparency_error": result["final"],
+        "passivity_margin_n_s_per_m": result["margin"],
+        "min_energy_j": energy,
+        "rejected": result["rejected"],
+        "wall_s": result["wall_s"],
+        "history": result["history"],
+    }
+    if args.report:
+        atomic_write(args.report, json.dumps(_json_clean(report), indent=1))
+    if args.out:
+        doc = {
+            "schema": 1,
+            "device": _device_table(config.device),
+            "module": {
+                f.name: float(np.asarray(getattr(config.device.module, f.name)))
+                for f in dataclasses.fields(config.device.module)
+            },
+            "hand": {k: float(np.asarray(getattr(config.hand, k))) for k in ("mass", "damping", "stiffness")},
+        }
+        doc["coupling"] = _coupling_dict(tuned)
+        doc["workspace"] = report["workspace"]
+        atomic_write(args.out, "# written by physplan haptics tune-gains\n" + tomli_w.dumps(doc))
+    print(
+        f"{scn.name}: coupling tuned over {args.operators} randomized operators ({config.device.name}, "
+        f"{config.device.haptic_rate:g} Hz)"
+    )
+    print(
+        f"transparency error {result['initial']:.4g} -> {result['final']:.4g}; "
+        f"stiffness {float(coupling.stiffness):.4g} -> {float(tuned.stiffness):.4g} N/m, "
+        f"damping {float(coupling.damping):.3g} -> {float(tuned.damping):.3g} N*s/m"
+    )
+    print(f"passivity margin {result['margin']:.3g} N*s/m (positive: passive); energy observer min {energy:.3g} J")
+    if args.out:
+        print(f"wrote {args.out} (physplan haptics teleop --device {args.out})")
+    return EXIT_OK
+
+
+def _observer_min(tele, hands, gesture):
+    import jax
+    import jax.numpy as jnp
+
+    from haptics import coupling as coupling_lib
+
+    g = jnp.asarray(gesture, jnp.float32)
+
+    def one(hand):
+        *_, tr = coupling_lib.cosimulate(
+            tele.device, tele.renderer(), g, hand=hand, record=lambda out, info: out["energy"]
+        )
+        return jnp.min(tr)
+
+    return float(jnp.min(jax.jit(jax.vmap(one))(hands)))
+
+
+def _coupling_dict(c):
+    return {k: float(np.asarray(getattr(c, k))) for k in ("stiffness", "damping", "proxy_mass", "proxy_drag")}
+
+
+def _device_table(dev):
+    from planning.device_file import KINDS
+
+    table = {"kind": dev.name if dev.name in KINDS else "stick_2d", "haptic_rate": dev.haptic_rate, "delay": dev.delay}
+    if dev.name != "six_dof":
+        table["ratio"] = float(dev.ratio[0])
+        table["arm_mass"] = float(dev.arm_mass[0])
+    return table
+
+
+# -- parser ----------------------------------------------------------------------------------------
+
+
+def add_parser(sub):
+    hp = sub.add_parser("haptics", help="the force-feedback device: analyze, teleoperate, tune the coupling")
+    hsub = hp.add_subparsers(dest="haptics_command", required=True)
+    an = hsub.add_parser("analyze", help="bandwidth, stroke, peak force, passivity bound of a device")
+    an.add_argument("device", nargs="?", help="device TOML (default: a 2-D stick at 1 kHz)")
+    an.add_argument("--json", action="store_true", help="one JSON line")
+    an.add_argument("--bode", metavar="FILE", help="Bode plot of the force response (PNG)")
+    an.add_argument("--z-width", metavar="FILE", help="Z-width map by the energy observer (PNG)")
+    an.set_defaults(func=cmd_analyze)
+    tp = hsub.add_parser("teleop", help="a simulated operator drives the scenario's first target")
+    tp.add_argument("scenario", nargs="?", help="scenario TOML (default: the embedded corridor)")
+    tp.add_argument("--gesture", metavar="FILE", help="the operator's intended motion (.json, .csv, .npy)")
+    tp.add_argument("--auto", action="store_true", help="a minimum-jerk gesture to the first target's placement")
+    tp.add_argument("--speed", type=float, default=1.0, metavar="M/S", help="mean target speed of --auto")
+    tp.add_argument("--device", metavar="FILE", help="device TOML (default: a 2-D stick at 1 kHz)")
+    tp.add_argument("--duration", type=float, metavar="S", help="seconds (default: the scenario's)")
+    tp.add_argument("--out", default="teleop", metavar="DIR", help="output folder (default ./teleop)")
+    tp.set_defaults(func=cmd_teleop)
+    tg = hsub.add_parser("tune-gains", help="coupling gains by gradient, transparent and passive")
+    tg.add_argument("scenario", nargs="?", help="scenario TOML (its targets' law is the world felt)")
+    tg.add_argument("--device", metavar="FILE", help="device TOML (default: a 2-D stick at 1 kHz)")
+    tg.add_argument("--operators", type=int, default=8, metavar="N", help="randomized operators (default 8)")
+    tg.add_argument("--iters", type=int, default=40, metavar="K", help="adam iterations (default 40)")
+    tg.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the operators")
+    tg.add_argument("--margin", type=float, default=0.8, help="share of the passivity bound allowed (default 0.8)")
+    tg.add_argument("--out", metavar="FILE", help="device TOML with the tuned [coupling]")
+    tg.add_argument("--report", metavar="FILE", help="JSON report with the history")
+    tg.add_argument("--quiet", action="store_true", help="no progress bar")
+    tg.set_defaults(func=cmd_tune_gains)
