@@ -11,10 +11,9 @@
   the handle. :func:`bandwidth` is its -3 dB frequency; :func:`measured_response`
   measures the same thing on the simulated, sampled plant (a sinusoidal
   command and a one-bin Fourier transform over whole periods).
-* :func:`transparency_response`: the closed loop, the impedance felt at the
-  handle ``F / Y`` while the operator moves a target through the virtual
-  coupling against a :class:`~haptics.coupling.SpringWorld`, against the
-  world's own impedance seen through the workspace's scales.
+* :func:`closed_loop_response`: the teleoperation loop, how the target
+  follows the operator's gesture (its -3 dB bandwidth) and the impedance
+  felt at the handle against the world's own, seen through the workspace.
 * Passivity: the bound of a sampled wall (:meth:`Device.max_passive_stiffness
   <haptics.device.Device.max_passive_stiffness>`) and the time-domain energy
   observer of the hand-device port (``trace["energy"]`` of
@@ -46,6 +45,7 @@ from haptics.operator import Hand
 __all__ = [
     "bandwidth",
     "bode_plot",
+    "closed_loop_response",
     "critical_frequency",
     "device_bandwidth",
     "force_response",
@@ -54,7 +54,6 @@ __all__ = [
     "passivity_probe",
     "probe_hand",
     "transparency_error",
-    "transparency_response",
     "tune_gains",
     "wall_energy",
     "z_width",
@@ -265,43 +264,68 @@ def z_width(device, stiffness, damping, *, probes=None, hand: Hand | None = None
     return passive.reshape(kk.shape)
 
 
-def transparency_response(teleop, frequencies, hand: Hand | None = None, *, amplitude=1e-3, periods=6, settle=4):
-    """Closed loop: felt and ideal impedances ``F / Y`` at the handle (N/m, complex) per frequency.
+def closed_loop_response(teleop, frequencies, hand: Hand | None = None, *, amplitude=1e-3, settle_s=None):
+    """The teleoperation loop's frequency responses, from one batched run over ``frequencies`` (Hz).
 
-    The operator's intended motion is a sinusoid of ``amplitude`` (m) about
-    the handle's start on DOF 0; ``teleop`` is a
-    :class:`~haptics.coupling.Teleoperation` over a
-    :class:`~haptics.coupling.SpringWorld`. The ideal is the world's
-    impedance at the handle, ``force_scale * scale * (k + j w b)``.
+    The operator's intended motion is a sinusoid of ``amplitude`` (m) about the
+    handle's start on DOF 0, one rollout per frequency (``jax.vmap``), all of
+    the same length: ``settle_s`` (default 2 periods of the lowest frequency)
+    and then whole periods for the Fourier coefficients. ``teleop`` is a
+    :class:`~haptics.coupling.Teleoperation`, usually over a
+    :class:`~haptics.coupling.SpringWorld`.
 
     Returns:
-      ``(felt, ideal)`` complex arrays.
+      a dict of complex ``(n_frequencies,)`` arrays: ``tracking``, the
+      target's motion in the world per intended motion mapped into it (its
+      -3 dB :func:`bandwidth` is how fast a gesture moves the target);
+      ``felt_impedance``, the hand's push per handle displacement (N/m);
+      ``ideal_impedance``, the world's impedance seen through the workspace,
+      ``force_scale * scale * (k + j w b)`` (N/m; for a
+      :class:`~haptics.coupling.SpringWorld`, else ``None``).
     """
     hand = Hand() if hand is None else hand
     dev = teleop.device
     ws = teleop.workspace
     env = teleop.environment
     rate = dev.haptic_rate
+    f = np.atleast_1d(np.asarray(frequencies, np.float64))
+    settle_s = 2.0 / f.min() if settle_s is None else float(settle_s)
+    n = int(round((settle_s + 4.0 / f.min()) * rate))
     y0 = ws.to_handle(teleop.start if teleop.start is not None else ws.offset)
-    felt, ideal = [], []
-    for f in np.atleast_1d(np.asarray(frequencies, np.float64)):
-        n = int(round((settle + periods) * rate / f))
-        t = np.arange(n + 1) / rate
-        g = np.tile(y0, (n + 1, 1))
-        g[:, 0] += amplitude * np.sin(2 * np.pi * f * t)
-        *_, trace = _jit_cosim(dev, teleop.renderer(), jnp.asarray(g, jnp.float32), hand)
-        k0 = int(math.ceil(settle * rate / f))
-        k1 = k0 + int(round(periods * rate / f))
-        tk = np.asarray(trace["time"][k0:k1], np.float64) - 0.5 / rate
-        force = np.asarray(trace["felt_force"][k0:k1, 0], np.float64)
-        tp = np.asarray(trace["time"][k0:k1], np.float64)
-        pos = np.asarray(trace["handle"][k0:k1, 0], np.float64) - y0[0]
-        felt.append(complex(_one_bin(force, tk, f) / _one_bin(pos, tp, f)))
-        w = 2 * np.pi * f
+    t = np.arange(n + 1) / rate
+    g = np.broadcast_to(y0, (len(f), n + 1, len(y0))).copy()
+    g[:, :, 0] += amplitude * np.sin(2 * np.pi * f[:, None] * t[None])
+
+    def one(gs):
+        *_, tr = coupling_lib.cosimulate(
+            dev,
+            teleop.renderer(),
+            gs,
+            hand=hand,
+            record=lambda out, info: (out["felt_force"], out["handle"], info["target"]),
+        )
+        return tr
+
+    felt, handle, target = (np.asarray(a, np.float64) for a in jax.jit(jax.vmap(one))(jnp.asarray(g, jnp.float32)))
+    t_end = t[1:]  # the end of each period
+    k0 = int(math.ceil(settle_s * rate))
+    out = {k: np.zeros(len(f), complex) for k in ("tracking", "felt_impedance")}
+    for i, fi in enumerate(f):
+        whole = int(np.floor((n - k0) * fi / rate)) * rate / fi  # samples in whole periods
+        lo = n - int(round(whole))
+        sl = slice(lo, n)
+        y = _one_bin(handle[i, sl, 0] - y0[0], t_end[sl], fi)
+        intended = _one_bin(g[i, 1:, 0][sl] - y0[0], t_end[sl], fi)
+        p = _one_bin(target[i, sl, 0] - (ws.offset[0] + ws.scale * y0[0]), t_end[sl], fi)
+        force = _one_bin(felt[i, sl, 0], t_end[sl] - 0.5 / rate, fi)  # period averages
+        out["tracking"][i] = complex(p / (ws.scale * intended))
+        out["felt_impedance"][i] = complex(-force / y)
+    out["ideal_impedance"] = None
+    if isinstance(env, coupling_lib.SpringWorld):
         k_w = float(np.asarray(env.stiffness).reshape(-1)[0])
         b_w = float(np.asarray(env.damping).reshape(-1)[0])
-        ideal.append(ws.force_scale * ws.scale * (k_w + 1j * w * b_w))
-    return np.asarray(felt), np.asarray(ideal)
+        out["ideal_impedance"] = ws.force_scale * ws.scale * (k_w + 2j * np.pi * f * b_w)
+    return out
 
 
 def transparency_error(teleop, coupling, hands, gesture, *, dtype=jnp.float32):

@@ -421,6 +421,7 @@ def cmd_tune_gains(args):
     bar.close()
     tuned = result["coupling"]
     energy = _observer_min(tele.with_coupling(tuned), hands, gesture)
+    tracking = {name: _tracking_bandwidth(tele, c) for name, c in (("initial", coupling), ("tuned", tuned))}
     report = {
         "scenario": str(path),
         "device": config.device.name,
@@ -432,6 +433,7 @@ def cmd_tune_gains(args):
         "final_transparency_error": result["final"],
         "passivity_margin_n_s_per_m": result["margin"],
         "min_energy_j": energy,
+        "tracking_bandwidth_hz": tracking,
         "rejected": result["rejected"],
         "wall_s": result["wall_s"],
         "history": result["history"],
@@ -461,6 +463,7 @@ def cmd_tune_gains(args):
         f"damping {float(coupling.damping):.3g} -> {float(tuned.damping):.3g} N*s/m"
     )
     print(f"passivity margin {result['margin']:.3g} N*s/m (positive: passive); energy observer min {energy:.3g} J")
+    print(f"a free target follows the gesture up to {tracking['initial']:.2f} Hz -> {tracking['tuned']:.2f} Hz (-3 dB)")
     if args.out:
         print(f"wrote {args.out} (physplan haptics teleop --device {args.out})")
     return EXIT_OK
@@ -481,6 +484,21 @@ def _observer_min(tele, hands, gesture):
         return jnp.min(tr)
 
     return float(jnp.min(jax.jit(jax.vmap(one))(hands)))
+
+
+def _tracking_bandwidth(tele, c):
+    """-3 dB frequency (Hz) of a free target following the operator's gesture through coupling ``c``."""
+    import jax.numpy as jnp
+
+    from haptics import analysis
+    from haptics import coupling as coupling_lib
+
+    free = coupling_lib.SpringWorld(
+        stiffness=0.0, damping=0.0, anchor=jnp.asarray(tele.workspace.offset), dt=tele.environment.dt
+    )
+    f = np.logspace(-1, 1.5, 16)
+    loop = coupling_lib.Teleoperation(tele.device, free, tele.workspace, c, start=tele.start)
+    return analysis.bandwidth(f, analysis.closed_loop_response(loop, f)["tracking"])
 
 
 def _coupling_dict(c):

@@ -191,9 +191,16 @@ class _Tracker:
         self.t0 = time.perf_counter()
         self.progress = progress
 
-    def record(self, it, placements, losses, extra_rollouts):
-        metrics = self.objective.judge(placements)
-        self.rollouts += extra_rollouts + len(placements)
+    def judge(self, placements):
+        """Exact-law metrics of ``placements``, counted in the budget."""
+        self.rollouts += len(placements)
+        return self.objective.judge(placements)
+
+    def record(self, it, placements, losses, extra_rollouts, metrics=None):
+        """Book an iterate: its losses (``nan`` where not computed) and its exact-law metrics (judged if not given)."""
+        if metrics is None:
+            metrics = self.judge(placements)
+        self.rollouts += extra_rollouts
         ok = np.array([m["success"] for m in metrics])
         finite = np.where(np.isfinite(losses), losses, np.inf)
         for k in range(len(placements)):
@@ -205,7 +212,7 @@ class _Tracker:
         self.done = self.stop_on_success and self.first_success is not None
         entry = {
             "iter": it,
-            "loss": float(np.min(finite)),
+            "loss": float(np.min(finite)) if np.isfinite(finite).any() else None,
             "mean_loss": float(np.mean(finite[np.isfinite(finite)])) if np.isfinite(finite).any() else None,
             "success_rate": float(ok.mean()),
             "rollouts": self.rollouts,
@@ -225,23 +232,27 @@ def _initial(scenario, starts, spread, rng, initial=None):
 
 
 def _adam(objective, tracker, placements, iters, lr, clip, first_iter=0):
+    """Multi-start adam. Each iterate is judged before its gradient is taken, so a run that stops at its
+    first success does not pay for a gradient it will not use."""
     opt = optax.adam(lr)
     state = opt.init(jnp.asarray(placements))
     rejected = 0
-    losses, grads = objective.value_and_grad(placements)
     for it in range(first_iter, first_iter + iters):
-        tracker.record(it, placements, losses, extra_rollouts=len(placements))
-        if tracker.done:
+        metrics = tracker.judge(placements)
+        if tracker.stop_on_success and any(m["success"] for m in metrics):
+            tracker.record(it, placements, np.full(len(placements), np.nan), 0, metrics)
             break
+        losses, grads = objective.value_and_grad(placements)  # one program for every iterate, the last too
+        tracker.record(it, placements, losses, len(placements), metrics)
         grads, norms = _clip_rows(grads, clip)
         bad = ~np.isfinite(losses) | ~np.all(np.isfinite(grads), axis=(1, 2)) | (norms > _MAX_GRAD_NORM)
         rejected += int(bad.sum())
+        if it == first_iter + iters - 1:
+            break
         grads = np.where(bad[:, None, None], 0.0, grads)
         updates, state = opt.update(jnp.asarray(grads), state)
         proposal = np.asarray(optax.apply_updates(jnp.asarray(placements), updates), np.float64)
         placements = np.where(bad[:, None, None], placements, proposal)
-        if it < first_iter + iters - 1:
-            losses, grads = objective.value_and_grad(placements)
     return placements, rejected
 
 

@@ -290,3 +290,23 @@ def test_teleoperated_corridor_passes_when_the_gesture_places_the_target_well():
     gesture = teleop.auto_gesture(world, good.device, good.workspace, target=(5.0, -1.0))
     bad = teleop.teleop(world, gesture=gesture, workspace=good.workspace, coupling=good.coupling)
     assert not bad.metrics["success"] and bad.metrics["failure"].startswith("stopped short: reached 1 of 2")
+
+
+def test_a_free_target_follows_the_gesture_like_its_proxy_closed_form():
+    """With the hand a near position source, the target obeys m p'' = k_c (p_d - p) + b_c (p_d' - p') - c p'.
+
+    So ``P / P_d = (k_c + b_c s) / (m s^2 + (b_c + c) s + k_c)``, met within 1 % below 5 Hz
+    (the hold and the delay are a few degrees at 5 Hz).
+    """
+    dev = device.stick_2d()
+    free = coupling.SpringWorld(stiffness=0.0, damping=0.0, anchor=jnp.zeros(2), dt=1e-3)
+    c = coupling.VirtualCoupling(stiffness=200.0, damping=0.2, proxy_mass=1.0, proxy_drag=20.0)
+    ws = coupling.Workspace(scale=500.0, offset=(0.0, 0.0), force_scale=1e-3)
+    tele = coupling.Teleoperation(dev, free, ws, c, start=np.zeros(2))
+    f = np.array([0.5, 1.0, 2.0, 5.0])
+    r = analysis.closed_loop_response(tele, f, analysis.probe_hand(dev))
+    s = 2j * np.pi * f
+    closed = (200.0 + 0.2 * s) / (s * s + 20.2 * s + 200.0)
+    np.testing.assert_allclose(np.abs(r["tracking"]), np.abs(closed), rtol=1e-2)
+    np.testing.assert_allclose(np.angle(r["tracking"]), np.angle(closed), atol=np.radians(1.0))
+    assert r["ideal_impedance"] is not None and np.allclose(r["ideal_impedance"], 0.0)
