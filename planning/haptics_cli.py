@@ -240,11 +240,13 @@ def _teleop_setup(args, world, config):
             f"{config.path or 'device'}: device.kind: teleoperating a target needs a 2-DOF device "
             f"(stick_2d), found {dev.name!r} with {dev.n_modules} DOF"
         )
-    workspace = config.workspace or teleop_lib.default_workspace(world, dev)
-    coupling, scaled = teleop_lib.default_coupling(world, dev, workspace)
-    if config.workspace is None:
-        workspace = scaled
-    return workspace, config.coupling or coupling
+    if config.workspace is not None:
+        return config.workspace, config.coupling or teleop_lib.default_coupling(world, dev, config.workspace)[0]
+    # the force scale is chosen for the coupling that will run (the file's, or the default)
+    coupling, workspace = teleop_lib.default_coupling(
+        world, dev, teleop_lib.default_workspace(world, dev), coupling=config.coupling
+    )
+    return workspace, coupling
 
 
 def cmd_teleop(args):
@@ -294,6 +296,8 @@ def cmd_teleop(args):
     atomic_write(out / "teleop.json", json.dumps(_json_clean(summary), indent=1))
     teleop_plot(world, result, out / "teleop.png")
     m = result.metrics
+    if not summary["device_finite"]:
+        print("physplan: warning: the device's state went non-finite (see trace.npz)", file=sys.stderr)
     print(f"{scn.name}: {path}, first target driven through {config.device.name} at {config.device.haptic_rate:g} Hz")
     print(
         ("success" if m["success"] else f"no success ({m['failure']})")
@@ -496,9 +500,9 @@ def _tracking_bandwidth(tele, c):
     free = coupling_lib.SpringWorld(
         stiffness=0.0, damping=0.0, anchor=jnp.asarray(tele.workspace.offset), dt=tele.environment.dt
     )
-    f = np.logspace(-1, 1.5, 16)
+    f = np.logspace(np.log10(0.2), np.log10(20.0), 12)
     loop = coupling_lib.Teleoperation(tele.device, free, tele.workspace, c, start=tele.start)
-    return analysis.bandwidth(f, analysis.closed_loop_response(loop, f)["tracking"])
+    return analysis.bandwidth(f, analysis.closed_loop_response(loop, f, settle_s=1.0 / f[0])["tracking"])
 
 
 def _coupling_dict(c):

@@ -131,8 +131,10 @@ def default_workspace(world, device, *, fill=0.9, felt_fraction=None) -> couplin
     return coupling_lib.Workspace(scale=half / (fill * 0.5 * stroke), offset=tuple(centre.tolist()), force_scale=1.0)
 
 
-def default_coupling(world, device, workspace, *, use=0.5):
+def default_coupling(world, device, workspace, *, use=0.5, coupling=None):
     """Coupling gains and the force scale for a scenario: ``(VirtualCoupling, Workspace)``.
+
+    ``coupling``: keep these gains and only choose the force scale for them.
 
     The coupling spring is twice the targets' stiffness (so the proxy
     stretches half as far as the target's own law at the same force), its
@@ -142,7 +144,7 @@ def default_coupling(world, device, workspace, *, use=0.5):
     damping ``b / r^2`` (the passivity bound of a sampled wall).
     """
     t = world.targets
-    c = coupling_lib.VirtualCoupling(
+    c = coupling or coupling_lib.VirtualCoupling(
         stiffness=2.0 * t.stiffness, damping=0.2, proxy_mass=1.0, proxy_drag=max(t.damping, 1.0)
     )
     t_eff = device.period / 2 + device.effective_delay()
@@ -207,6 +209,7 @@ class TeleopResult:
             "max_felt_force_n": float(felt.max()),
             "rms_felt_force_n": float(np.sqrt(np.mean(felt**2))),
             "min_energy_j": float(np.min(self.trace["energy"])),
+            "device_finite": bool(np.all(np.isfinite(self.trace["handle"]))),
             "passivity_margin_n_s_per_m": self.passivity_margin,
             "workspace": dataclasses.asdict(self.workspace),
             "coupling": {k: float(np.asarray(v)) for k, v in dataclasses.asdict(self.coupling).items()},
@@ -248,10 +251,8 @@ def teleop(
         raise ValueError(
             f"teleoperating a target needs a 2-DOF device (x, y), got {device.name} with {device.n_modules}"
         )
-    if workspace is None:
-        workspace = default_workspace(world, device)
-        c, workspace = default_coupling(world, device, workspace)
-        coupling = c if coupling is None else coupling
+    if workspace is None:  # the force scale is chosen for the coupling that will run
+        coupling, workspace = default_coupling(world, device, default_workspace(world, device), coupling=coupling)
     elif coupling is None:
         coupling, _ = default_coupling(world, device, workspace)
     if gesture is None:
