@@ -4,8 +4,9 @@ A *renderer* turns what the controller reads at each haptic sample (the
 handle's quantized position and its backward-difference velocity) into a
 handle force command. Two are provided:
 
-* :class:`VirtualWall`: a unilateral spring-damper wall per DOF, computed
-  directly at the haptic rate (the classic passivity test case);
+* :class:`VirtualWall`: a unilateral spring-damper wall per DOF (or the
+  linear impedance on both sides), computed directly at the haptic rate
+  (the classic passivity test case);
 * :class:`Teleoperation`: the device drives a *physical target* of a world
   through a *virtual coupling*. The handle position ``y`` is mapped into the
   world by the :class:`Workspace` (``p_d = offset + scale * y``); the target
@@ -20,9 +21,10 @@ k_c`` (N/m) and a damper ``B = force_scale * scale * b_c`` (N*s/m) in series
 with the world, so the passivity bound of a sampled wall applies to it
 (:meth:`Teleoperation.handle_gains`), whatever passive world is behind it.
 
-An *environment* is a world the target lives in: ``init()``,
-``step(state, target_position, target_velocity) -> (state, force on the
-target)`` for one world step of ``dt`` seconds. :class:`SpringWorld` is the
+An *environment* is a world the target lives in: ``dt`` (s), ``init(dtype)``
+and ``step(state, target_position, target_velocity) -> (state, force on the
+target)`` for one world step; optionally ``stiffness_terms() -> (k, c)`` for
+the proxy's stability check. :class:`SpringWorld` is the
 simplest (the target tied to an anchor); :mod:`planning.teleop` wraps a
 scenario's world.
 
