@@ -35,6 +35,10 @@ import numpy as np  # noqa: E402
 from mass_net import NetworkBuilder, batch_rollout, contacts, integrate, terrain, vehicles  # noqa: E402
 
 RADIUS = 0.15  # terrain ball radius and lattice spacing (m)
+# From RANKED_MIN_BATCH rollouts up the law runs on each wheel's 3 deepest overlaps (a 4th raises the
+# overflow flag); below, on all candidates, which is faster there (a static cut of the list is both
+# slower and, on these hills, flagged).
+NEAREST = 3
 
 
 def hilly_terrain(balls_per_side, seed=1):
@@ -44,7 +48,7 @@ def hilly_terrain(balls_per_side, seed=1):
     return terrain.place_on_heightfield(surface, radius=RADIUS)
 
 
-def rover_world(ground):
+def rover_world(ground, nearest=None):
     b = NetworkBuilder(3)
     rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
     target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
@@ -59,7 +63,7 @@ def rover_world(ground):
         damping=100.0 / n,
     )
     net = b.build()
-    hook = contacts.terrain_contact(ground, rover)
+    hook = contacts.terrain_contact(ground, rover, nearest=nearest)
     sim = hook.integrator(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81))
     return net, sim, hook, rover, target
 
@@ -93,7 +97,8 @@ def _block(tree):
 
 def bench(balls_per_side, batch, steps, repeats):
     ground = hilly_terrain(balls_per_side)
-    net, sim, hook, rover, target = rover_world(ground)
+    nearest = NEAREST if batch >= contacts.RANKED_MIN_BATCH else None
+    net, sim, hook, rover, target = rover_world(ground, nearest)
     state = sim.init(starts(net, rover, target, ground, batch))
     run = lambda: batch_rollout(sim, state, net.params, steps, every=10)  # noqa: E731
     t0 = time.perf_counter()
@@ -115,6 +120,7 @@ def bench(balls_per_side, batch, steps, repeats):
         "terrain_balls": ground.n_balls,
         "terrain_m": [round(b, 2) for b in ground.bounds],
         "candidates_per_cell": hook.grid.capacity,
+        "nearest": hook.nearest,
         "batch": batch,
         "steps": steps,
         "dt": sim.dt,

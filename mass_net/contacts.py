@@ -19,6 +19,7 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from mass_net import integrate, laws
 from mass_net import network as network_lib
@@ -176,6 +177,27 @@ class ContactGrid:
         return cells, candidates, overflow, inside
 
 
+#: With ``nearest`` set, batches of at least this many rollouts rank the candidates (see
+#: :meth:`TerrainContact.pair_terms`): rover6 on hills, this CPU, top-3 of 12 against all 12:
+#: 1.2x faster at 512 and 1024 rollouts, 40x slower at 256, 4x slower at 1.
+RANKED_MIN_BATCH = 512
+
+
+def _sum_candidates(a):
+    """Sum over the trailing candidate axis: as slices for small batches, a reduction for large ones.
+
+    Measured on rover6 (6 wheels x 12 candidates): at batch 1 the reduction ran
+    15x slower than adding the slices; at batch 1024 the slices 13x slower
+    than the reduction (XLA CPU fuses either differently).
+    """
+    if math.prod(a.shape[1:-1]) >= 256:
+        return jnp.sum(a, axis=-1)
+    total = a[..., 0]
+    for k in range(1, a.shape[-1]):
+        total = total + a[..., k]
+    return total
+
+
 def _sum_leading(a):
     """Sum over the leading axis as slices (XLA CPU's reduction over a leading axis is slow)."""
     total = a[0]
@@ -287,49 +309,63 @@ class TerrainContact:
         return integrate.verlet(topology, dt, force_hook=self, extra_stiffness=k, extra_damping=z, **kwargs)
 
     # -- kernel ---------------------------------------------------------------
-    def _candidates(self, xw):
-        """Candidate ball indices ``(n_contacts, *batch, capacity)`` and flags per rollout."""
-        cells, cand, over, inside = self.grid.lookup(xw[:2])
-        if np.isfinite(self.grid.floor).any():
-            floor = jnp.take(jnp.asarray(np.nan_to_num(self.grid.floor, neginf=-_FAR), xw.dtype), cells, axis=0)
-            over = over | (xw[2] < floor)
-        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
-            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
-        )
-        return cand, flags.astype(jnp.int32)
+    def _block(self, dtype):
+        """Each cell's candidates' ``(x, y, z, radius)``: four ``(n_cells + 1, capacity)`` tables."""
+        cache = getattr(self, "_block_cache", None)
+        if cache is None:
+            table = self.grid.table
+            cache = [self._centers[table, 0], self._centers[table, 1], self._centers[table, 2], self._ball_radii[table]]
+            self._block_cache = cache
+        return [jnp.asarray(c, dtype) for c in cache]
 
     def pair_terms(self, x, v):
         """Per-candidate contact forces on the terrain side and normal magnitudes.
 
-        The candidates of each cell are sorted nearest first; the law runs on
-        the first ``nearest`` of them and a cheap distance test on the rest
-        raises :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` if any of those
-        would touch too.
+        Each contact ball's cell gives its candidates' coordinates as one
+        gathered row per coordinate (not one gather per candidate). With
+        ``nearest`` set, the law runs on ``nearest`` of them and a cheap
+        overlap test on all: from :data:`RANKED_MIN_BATCH` rollouts up, the
+        ``nearest`` deepest overlaps (``lax.top_k``, slow at small batches on
+        this CPU); below, the first ``nearest`` of the cell's list (sorted
+        nearest first when the grid was built). Either way, a touching
+        candidate left out raises :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW`,
+        so a run without the flag had every touching candidate evaluated,
+        whatever its batch. ``nearest`` ``None``: every candidate.
 
-        Returns ``(f, g, flags)``: ``f`` ``(dim, nearest, n_contacts, *batch)``
+        Returns ``(f, g, flags)``: ``f`` ``(dim, n_contacts, *batch, k)``
         force on the terrain ball (the contact ball gets ``-f``), ``g`` the
-        normal magnitudes ``(nearest, n_contacts, *batch)`` (N).
+        normal magnitudes ``(n_contacts, *batch, k)`` (N), candidates last.
         """
         idx = self.masses
         xw = jnp.take(x, idx, axis=1)
         vw = jnp.take(v, idx, axis=1)
-        cand, flags = self._candidates(xw)  # (W, *b, C)
-        centers = jnp.asarray(self._centers.T, x.dtype)  # (3, n_balls + 1)
-        radii = jnp.asarray(self._ball_radii, x.dtype)
-        rw = jnp.asarray(self.radii, x.dtype).reshape((len(idx),) + (1,) * (x.ndim - 2))
-        k = cand.shape[-1] if self.nearest is None else min(self.nearest, cand.shape[-1])
-        if k < cand.shape[-1]:
-            rest = cand[..., k:]
-            gap = xw[..., None] - jnp.take(centers, rest, axis=1)
-            reach = jnp.take(radii, rest) + rw[..., None]
-            touching = gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2 < reach**2
-            flags = flags | jnp.where(jnp.any(touching, axis=(0, -1)), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
-        # candidates first, batch innermost: (K, W, *b)
-        near = jnp.moveaxis(cand[..., :k], -1, 0)
-        pc = jnp.take(centers, near, axis=1)  # (3, K, W, *b)
-        distance = jnp.take(radii, near) + rw[None]
-        d_t = tuple(xw[c][None] - pc[c] for c in range(3))
-        dv_t = tuple(jnp.broadcast_to(vw[c][None], pc.shape[1:]) for c in range(3))
+        cells, _, over, inside = self.grid.lookup(xw[:2])
+        if np.isfinite(self.grid.floor).any():
+            floor = jnp.take(jnp.asarray(np.nan_to_num(self.grid.floor, neginf=-_FAR), xw.dtype), cells, axis=0)
+            over = over | (xw[2] < floor)
+        block = jnp.stack([jnp.take(t, cells, axis=0) for t in self._block(x.dtype)], axis=-2)  # (W, *b, 4, C)
+        # materialised: fused into its consumers, XLA CPU ran the gathers and the law 10-40x slower
+        block = lax.optimization_barrier(block)
+        rw = jnp.asarray(self.radii, x.dtype).reshape((len(idx),) + (1,) * (x.ndim - 1))
+        capacity = block.shape[-1]
+        k = capacity if self.nearest is None else min(self.nearest, capacity)
+        if k < capacity:
+            gap2 = sum((xw[c][..., None] - block[..., c, :]) ** 2 for c in range(3))
+            reach = block[..., 3, :] + rw
+            overlap = reach * reach - gap2  # > 0: touching
+            if math.prod(x.shape[2:]) >= RANKED_MIN_BATCH:
+                deepest, order = lax.top_k(overlap, k + 1)
+                over = over | (deepest[..., k] > 0)  # one more than k touches
+                block = jnp.take_along_axis(block, order[..., None, :k], axis=-1)
+            else:  # the first k of the cell's list (nearest first when the grid was built)
+                over = over | jnp.any(overlap[..., k:] > 0, axis=-1)
+                block = block[..., :k]
+        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
+            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
+        )
+        d_t = tuple(xw[c][..., None] - block[..., c, :] for c in range(3))
+        dv_t = tuple(jnp.broadcast_to(vw[c][..., None], block.shape[:-2] + (k,)) for c in range(3))
+        distance = block[..., 3, :] + rw
         g, _, u = laws._buttress_magnitude(
             d_t, dv_t, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
         )
@@ -337,7 +373,7 @@ class TerrainContact:
         if self.law == "rolling":
             a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
             axle_arr = jnp.take(x, b_idx, axis=1) - jnp.take(x, a_idx, axis=1)
-            axle = tuple(axle_arr[c][None] for c in range(3))
+            axle = tuple(axle_arr[c][..., None] for c in range(3))
             _, a = laws._direction(laws._sub(axle, laws._scale(laws._dot(axle, u), u)))
             v_lat = laws._scale(laws._dot(vt, a), a)
             v_lon = laws._sub(vt, v_lat)
@@ -352,15 +388,19 @@ class TerrainContact:
             speed, t = laws._direction(vt)
             slide = self.friction * g * laws._coulomb(speed, self.slip_velocity, self.smooth)
             f = laws._add(laws._scale(-g, u), laws._scale(slide, t))
-        return f, g, flags
+        f, g = lax.optimization_barrier((f, g))
+        return f, g, flags.astype(jnp.int32)
+
+    def totals(self, x, v):
+        """Per contact ball: ``(force (dim, n_contacts, *batch), total normal force (n_contacts, *batch), flags)``."""
+        f, g, flags = self.pair_terms(x, v)
+        return jnp.stack([-_sum_candidates(fk) for fk in f]), _sum_candidates(g), flags
 
     def __call__(self, x, v, params_k, step):
         """The force hook: ``(force (dim, n, *batch), flags)``."""
         del params_k, step
-        f, _, flags = self.pair_terms(x, v)
-        on_contacts = jnp.stack([-_sum_leading(fk) for fk in f])  # (dim, W, *b)
-        scatter = self._scatter(x.shape[1])
-        return scatter(on_contacts), flags
+        on_contacts, _, flags = self.totals(x, v)
+        return self._scatter(x.shape[1])(on_contacts), flags
 
     def _scatter(self, n_masses):
         cached = getattr(self, "_scatter_cache", None)
@@ -372,8 +412,7 @@ class TerrainContact:
     # -- reports --------------------------------------------------------------
     def normal_forces(self, x, v):
         """Total normal force on each contact ball, ``(n_contacts, *batch)`` (N), kernel layout in."""
-        _, g, _ = self.pair_terms(x, v)
-        return _sum_leading(g)
+        return self.totals(x, v)[1]
 
     def in_contact(self, x, v):
         """Whether each contact ball touches the terrain, ``(n_contacts, *batch)``."""
