@@ -139,6 +139,7 @@ class ContactGrid:
         self.table = table
         self.overflow = overflow
         self.capacity = capacity
+        self.max_bytes = int(max_bytes)
         self.origin = lo
         self.cell_size = float(cell_size)
         self.shape = (int(shape[0]), int(shape[1]))
@@ -285,6 +286,14 @@ class TerrainContact:
             raise ValueError(f"nearest must be at least max_touching = {self.max_touching}, got {nearest!r}")
         self.nearest = None if nearest is None else int(nearest)
         self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
+        # the candidates' coordinates, four float64 tables of the grid's shape (see _block)
+        coordinate_bytes = 4 * grid.table.size * 8
+        limit = getattr(grid, "max_bytes", 2**30)
+        if coordinate_bytes > limit:
+            raise ValueError(
+                f"the contact tables of {grid.n_cells} cells x {grid.capacity} candidates would need about "
+                f"{coordinate_bytes / 2**20:.0f} MiB (limit {limit / 2**20:.0f} MiB); use larger cells or fewer balls"
+            )
         self._centers = grid.padded_centers()
         self._ball_radii = grid.padded_radii()
 

@@ -312,3 +312,15 @@ def test_rocks_join_the_same_contact_grid():
     assert gap.min() > -0.05  # pressed against the rock, never through it
     assert gap.min() < 0.01  # it did reach the rock
     assert not bool(final.diverged) and int(final.flags) == 0
+
+
+def test_contact_tables_too_large_for_memory_are_refused_with_the_numbers():
+    ground = _flat_ground(size=2.0, radius=0.15, spacing=0.05)
+    ball = types.SimpleNamespace(
+        wheels=np.array([0]), wheel_radius=np.array([0.17]), axles=None, contact_law="contact", total_mass=10.0
+    )
+    hook = contacts.terrain_contact(ground, ball)
+    need = 4 * hook.grid.table.size * 8
+    hook.grid.max_bytes = need - 1  # as if the limit were just below what the coordinates need
+    with pytest.raises(ValueError, match=r"contact tables of \d+ cells x \d+ candidates would need about"):
+        contacts.TerrainContact(hook.grid, hook.masses, hook.radii, law="contact")
