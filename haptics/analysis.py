@@ -160,7 +160,9 @@ def measured_response(device, frequencies, hand: Hand | None = None, *, amplitud
         cycles = settle + periods
         n = max(int(round(cycles * rate / f)), 8)
         g = np.zeros((n + 1, device.n_modules), np.float64)
-        *_, trace = _jit_cosim(device, _Sinusoid(device, amplitude, float(f)), jnp.asarray(g, jnp.float32), hand)
+        renderer = _Sinusoid(device, amplitude, float(f))  # its frequency is a constant: one compile per frequency
+        run = jax.jit(lambda gg, hh, r=renderer: coupling_lib.cosimulate(device, r, gg, hand=hh))
+        *_, trace = run(jnp.asarray(g, jnp.float32), hand)
         t0 = settle / f
         k0 = int(math.ceil(t0 * rate))
         k1 = k0 + int(round(periods * rate / f))
@@ -171,10 +173,6 @@ def measured_response(device, frequencies, hand: Hand | None = None, *, amplitud
         cmd = amplitude * np.sin(2 * np.pi * f * cmd_t)
         out.append(complex(_one_bin(felt, tk, f) / _one_bin(cmd, cmd_t, f)))
     return np.asarray(out)
-
-
-def _jit_cosim(device, renderer, g, hand):
-    return jax.jit(lambda gg, hh: coupling_lib.cosimulate(device, renderer, gg, hand=hh))(g, hand)
 
 
 def passivity_probe(device, *, frequency=20.0, depth=2e-3, amplitude=1e-3, duration=2.0, approach=0.1):

@@ -216,7 +216,7 @@ class Teleoperation:
     def with_coupling(self, coupling: VirtualCoupling) -> Teleoperation:
         return Teleoperation(self.device, self.environment, self.workspace, coupling, start=self.start)
 
-    def init(self, device, dtype, coupling=None):
+    def init(self, device, dtype):
         start = self.start
         if start is None:
             start = np.asarray(self.workspace.offset, np.float64)

@@ -177,9 +177,7 @@ def load_gesture(path, workspace):
             times, pos = data[:, 0], data[:, 1:]
         else:
             raise BadInput(f"{path}: a gesture is .json, .csv or .npy, not '{path.suffix}'")
-    except (OSError, ValueError) as err:
-        if isinstance(err, BadInput):
-            raise
+    except (OSError, ValueError) as err:  # BadInput is neither: it passes through
         raise BadInput(f"{path}: cannot read the gesture: {err}") from None
     if len(times) != len(pos):
         raise BadInput(f"{path}: {len(times)} times for {len(pos)} positions")

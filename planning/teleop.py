@@ -116,7 +116,7 @@ class WorldEnvironment:
         return self.monitor.finalize(acc, x, bad, flags, self.dt)[0]
 
 
-def default_workspace(world, device, *, fill=0.9, felt_fraction=None) -> coupling_lib.Workspace:
+def default_workspace(world, device, *, fill=0.9) -> coupling_lib.Workspace:
     """Map ``fill`` of the handle's stroke onto the channel's bounding box (centred); force scale 1 by default.
 
     The force scale is set by :func:`default_coupling` from the passivity bound.
