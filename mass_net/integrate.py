@@ -392,23 +392,39 @@ def _rollout_single_impl(integ, state, params, external, steps, every, checkpoin
 _rollout_single = jax.jit(_rollout_single_impl, static_argnames=("integ", "steps", "every", "checkpoint"))
 
 
-@partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis"))
-def _rollout_batch_inner(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis):
-    pk = _kernel_params(params, params_axis, 1)
-    ext = _external_kernel(external, external_axis == 0, 1)
-    carry, xs, vs, ns = _kernel_rollout(integ, _carry_from_state(state), pk, ext, steps, every, checkpoint)
-    # records: (R, dim, n, B) -> (B, R, n, dim)
-    to_public = lambda a: jnp.transpose(a, (3, 0, 2, 1))  # noqa: E731
-    return _state_from_carry(carry), Trajectory(to_public(xs), to_public(vs), ns)
+_BATCH_OUT = (0, Trajectory(0, 0, None))  # the batch axis of (final state, trajectory)
 
 
-@partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis"))
-def _rollout_vmap(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis):
+@partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis", "split"))
+def _rollout_batch_inner(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis, split):
+    def block(state, params, external):
+        pk = _kernel_params(params, params_axis, 1)
+        ext = _external_kernel(external, external_axis == 0, 1)
+        carry, xs, vs, ns = _kernel_rollout(integ, _carry_from_state(state), pk, ext, steps, every, checkpoint)
+        # records: (R, dim, n, B) -> (B, R, n, dim)
+        to_public = lambda a: jnp.transpose(a, (3, 0, 2, 1))  # noqa: E731
+        return _state_from_carry(carry), Trajectory(to_public(xs), to_public(vs), ns)
+
+    return _split(block, split, params_axis, external_axis)(state, params, external)
+
+
+@partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis", "split"))
+def _rollout_vmap(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis, split):
     def one(s, p, e):
         return _rollout_single_impl(integ, s, p, e, steps, every, checkpoint)
 
-    final, traj = jax.vmap(one, in_axes=(0, params_axis, external_axis))(state, params, external)
-    return final, traj.replace(step=traj.step[0])
+    def block(state, params, external):
+        final, traj = jax.vmap(one, in_axes=(0, params_axis, external_axis))(state, params, external)
+        return final, traj.replace(step=traj.step[0])
+
+    return _split(block, split, params_axis, external_axis)(state, params, external)
+
+
+def _split(block, split, params_axis, external_axis):
+    """``block`` over the devices, one block of rollouts each (:func:`~mass_net.parallel.over_batch`), if ``split``."""
+    if not split:
+        return block
+    return parallel.over_batch(block, in_axes=(0, params_axis, external_axis), out_axes=_BATCH_OUT)
 
 
 def _check_steps(steps, every):
@@ -485,7 +501,8 @@ def batch_rollout(
         every leaf), as ``jax.vmap``'s ``in_axes``.
       external: external force, shared or (with ``external_axis=0``) per rollout.
       shard: split the batch axis over all of ``jax.devices()`` when it divides
-        evenly (see :mod:`mass_net.parallel`; on a CPU one device is one core).
+        evenly, each device running its block of rollouts (see
+        :mod:`mass_net.parallel`; on a CPU one device is one core).
       layout: ``"batch_inner"`` keeps the batch axis innermost in the kernel
         (positions ``(dim, n, batch)``); ``"vmap"`` maps the single-world
         kernel over axis 0. Both give the same numbers; ``benchmarks/bench_step.py``
@@ -512,7 +529,7 @@ def batch_rollout(
             params = parallel.shard_batch(params, batch)
         if external_axis == 0:
             external = parallel.shard_batch(external, batch)
-    return fn(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis)
+    return fn(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis, bool(shard))
 
 
 def kinetic_energy(params, velocity, fixed=None):

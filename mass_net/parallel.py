@@ -1,22 +1,30 @@
-"""The batch (plan) axis across devices, with JAX's own sharding.
+"""The batch (plan) axis across devices.
 
 On a CPU, XLA runs one program on one core; exposing each core as a host
-device lets ``jax.sharding`` split a batch across them. Call
-:func:`use_host_cores` before JAX starts its backend (the CLI and the
-benchmarks do), then batched rollouts shard their batch axis over
-``jax.devices()`` by themselves.
+device lets a batch be split across them. Call :func:`use_host_cores`
+before JAX starts its backend (the CLI and the benchmarks do), then batched
+rollouts split their batch axis over ``jax.devices()`` by themselves.
+
+The split is explicit (:func:`over_batch`, ``jax.shard_map``): every device
+runs the single-device program on its block of rollouts. Left to the SPMD
+partitioner (inputs placed with :func:`shard_batch` and one ``jit``), an op
+it cannot split along the batch, such as ``lax.top_k`` over candidates, was
+computed whole on every device after an all-gather at every step (rover6 on
+hills, batch 1024: 0.51 M rollout-steps/s against 0.74 M explicit).
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["batch_sharding", "shard_batch", "use_host_cores"]
+__all__ = ["batch_sharding", "over_batch", "shard_batch", "use_host_cores"]
 
 _FLAG = "--xla_force_host_platform_device_count"
 
@@ -75,3 +83,60 @@ def shard_batch(tree, batch: int):
         return jax.device_put(leaf, sharding)
 
     return jax.tree_util.tree_map(put, tree)
+
+
+def _mesh():
+    return Mesh(np.array(jax.devices()), ("batch",))
+
+
+def _map_axes(f, axes, tree):
+    """``f(axis, leaf)`` over ``tree``, ``axes`` a prefix of it (ints or ``None``, as ``vmap``'s)."""
+    return jax.tree_util.tree_map(
+        lambda axis, sub: jax.tree_util.tree_map(lambda leaf: f(axis, leaf), sub),
+        axes,
+        tree,
+        is_leaf=lambda a: a is None,
+    )
+
+
+def _spec(axis):
+    return PartitionSpec() if axis is None else PartitionSpec("batch")
+
+
+def over_batch(fn, in_axes=0, out_axes=0):
+    """``fn`` run on blocks of its batch axis, one block per device (``jax.shard_map``).
+
+    ``fn`` must treat rollouts independently (no sum or sort across the
+    batch). ``in_axes`` (one per positional argument, or one for all) and
+    ``out_axes`` give the batch axis of each argument and result, as
+    ``jax.vmap``'s do: an int (negative counts from the end) or ``None``
+    (the same for every rollout; an output with ``None`` is taken from the
+    first device). With one device, or a batch the device count does not
+    divide, ``fn`` runs as it is. Traceable: use it inside ``jit`` and ``grad``.
+    """
+
+    @functools.wraps(fn)
+    def wrapped(*args):
+        axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)
+        axes = tuple(axes)
+        if len(axes) != len(args):
+            raise ValueError(f"in_axes has {len(axes)} entries for {len(args)} arguments")
+        sizes = set()
+        _map_axes(lambda a, x: sizes.add(np.shape(x)[a]) if a is not None else None, axes, args)
+        if len(sizes) != 1:
+            raise ValueError(f"over_batch needs one batch size across the batched arguments, got {sorted(sizes)}")
+        n = len(jax.devices())
+        if n < 2 or sizes.pop() % n:
+            return fn(*args)
+        front = _map_axes(lambda a, x: x if a is None else jnp.moveaxis(x, a, 0), axes, args)
+
+        def block(*blocks):
+            out = fn(*_map_axes(lambda a, x: x if a is None else jnp.moveaxis(x, 0, a), axes, blocks))
+            return _map_axes(lambda a, y: y if a is None else jnp.moveaxis(y, a, 0), out_axes, out)
+
+        specs_in = tuple(jax.tree_util.tree_map(_spec, a, is_leaf=lambda v: v is None) for a in axes)
+        specs_out = jax.tree_util.tree_map(_spec, out_axes, is_leaf=lambda v: v is None)
+        run = jax.shard_map(block, mesh=_mesh(), in_specs=specs_in, out_specs=specs_out, check_vma=False)
+        return _map_axes(lambda a, y: y if a is None else jnp.moveaxis(y, 0, a), out_axes, run(*front))
+
+    return wrapped

@@ -124,9 +124,15 @@ def rollout_plans(world, start, placements, *, n_samples, record_every=None, che
 
 @partial(jax.jit, static_argnames=("world", "n_samples", "record_every"))
 def _run(world, start, placements, n_samples, record_every):
-    carry, acc, recs = rollout_plans(world, start, placements, n_samples=n_samples, record_every=record_every)
-    x, _, _, bad, flags = carry
-    return x, bad, flags, acc, recs
+    def block(start, placements):
+        carry, acc, recs = rollout_plans(world, start, placements, n_samples=n_samples, record_every=record_every)
+        x, _, _, bad, flags = carry
+        return x, bad, flags, acc, recs
+
+    # one block of plans per device (mass_net.parallel.over_batch); results keep the kernel layout
+    acc_axes = Monitor(world).batch_axes(_to_kernel(start[:1]))
+    out_axes = (-1, 0, 0, acc_axes, -1)
+    return parallel.over_batch(block, in_axes=0, out_axes=out_axes)(start, placements)
 
 
 class Evaluator:

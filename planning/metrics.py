@@ -125,6 +125,10 @@ class Monitor:
             ),
         )
 
+    def batch_axes(self, x):
+        """The batch axis of each accumulator of :meth:`init` (``x``: any start): last, the sample count none."""
+        return {k: None if jnp.ndim(a) == 0 else -1 for k, a in self.init(x).items()}
+
     def excursion(self, x):
         """Largest excursion of a hull ball's edge beyond the half width, ``(*batch)`` (m), unclipped."""
         hx, hy = x[0, self.hull], x[1, self.hull]  # (n_hull, *batch)

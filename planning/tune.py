@@ -114,7 +114,10 @@ class Objective:
 
     # -- traceable ------------------------------------------------------------------------------
     def losses(self, placements):
-        """Loss per plan ``(batch,)`` of placements ``(batch, n_subgoals, 2)``."""
+        """Loss per plan ``(batch,)`` of placements ``(batch, n_subgoals, 2)``, one block of plans per device."""
+        return parallel.over_batch(self._block_losses)(placements)
+
+    def _block_losses(self, placements):
         world = self.world
         dtype = world.dtype
         start = jnp.broadcast_to(jnp.asarray(world.start, dtype), (placements.shape[0], *world.start.shape))

@@ -76,6 +76,34 @@ def test_batch_layouts_and_sharding_agree_in_float32():
         assert len(inner.position.sharding.device_set) == len(jax.devices())
 
 
+def test_over_batch_runs_blocks_per_device_and_keeps_the_axes():
+    from mass_net import parallel
+
+    blocks = []
+
+    def fn(a, b, c):  # a (B, 3), b shared (3,), c (4, B)
+        blocks.append(a.shape[0])
+        return a * b, c * 2.0, jnp.sum(b)
+
+    mapped = parallel.over_batch(fn, in_axes=(0, None, -1), out_axes=(0, -1, None))
+    a = jnp.arange(24.0).reshape(8, 3)
+    b = jnp.array([1.0, 2.0, 3.0])
+    c = jnp.arange(32.0).reshape(4, 8)
+    out = jax.jit(mapped)(a, b, c)
+    assert blocks[-1] == 8 // len(jax.devices())  # each device saw its block
+    assert_trees_close(out, fn(a, b, c), rtol=0, atol=0)
+    # differentiable, with the batch split
+    grad = jax.grad(lambda a: jnp.sum(mapped(a, b, c)[0] ** 2))(a)
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(2 * a * b**2), rtol=1e-6)
+    # a batch the device count does not divide runs whole
+    blocks.clear()
+    out = mapped(a[:7], b, c[:, :7])
+    assert blocks == [7]
+    assert_trees_close(out, fn(a[:7], b, c[:, :7]), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="one batch size"):
+        mapped(a, b, c[:, :4])
+
+
 def test_float32_by_default_and_float64_agree(x64):
     net32 = mixed_world(dtype=jnp.float32)
     net64 = mixed_world(dtype=jnp.float64)
