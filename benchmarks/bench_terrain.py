@@ -35,10 +35,9 @@ import numpy as np  # noqa: E402
 from mass_net import NetworkBuilder, batch_rollout, contacts, integrate, terrain, vehicles  # noqa: E402
 
 RADIUS = 0.15  # terrain ball radius and lattice spacing (m)
-# From RANKED_MIN_BATCH rollouts up the law runs on each wheel's 3 deepest overlaps (a 4th raises the
-# overflow flag); below, on all candidates, which is faster there (a static cut of the list is both
-# slower and, on these hills, flagged).
-NEAREST = 3
+# The law runs on each wheel's deepest overlaps, contacts.NEAREST of them (one more touching raises
+# the overflow flag); --nearest all measures the law on every candidate.
+NEAREST = contacts.NEAREST
 
 
 def hilly_terrain(balls_per_side, seed=1):
@@ -95,9 +94,8 @@ def _block(tree):
     jax.tree_util.tree_map(lambda a: a.block_until_ready(), tree)
 
 
-def bench(balls_per_side, batch, steps, repeats):
+def bench(balls_per_side, batch, steps, repeats, nearest=NEAREST):
     ground = hilly_terrain(balls_per_side)
-    nearest = NEAREST if batch >= contacts.RANKED_MIN_BATCH else None
     net, sim, hook, rover, target = rover_world(ground, nearest)
     state = sim.init(starts(net, rover, target, ground, batch))
     run = lambda: batch_rollout(sim, state, net.params, steps, every=10)  # noqa: E731
@@ -141,11 +139,15 @@ def main(argv=None):
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 1024])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--nearest", default=str(NEAREST), help=f"candidates the law runs on: a number (default {NEAREST}) or 'all'"
+    )
     args = parser.parse_args(argv)
+    nearest = None if args.nearest == "all" else int(args.nearest)
     rows = []
     for side in args.sides:
         for batch in args.batches:
-            rows.append(bench(side, batch, args.steps, args.repeats))
+            rows.append(bench(side, batch, args.steps, args.repeats, nearest))
             emit(rows[-1], args.json)
     big = max(args.batches)
     timed = {r["terrain_balls"]: r["wall_s"] for r in rows if r["batch"] == big}

@@ -25,9 +25,10 @@ from mass_net import integrate, laws
 from mass_net import network as network_lib
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
 
-__all__ = ["ContactGrid", "TerrainContact", "terrain_contact"]
+__all__ = ["NEAREST", "ContactGrid", "TerrainContact", "terrain_contact"]
 
 _FAR = 1.0e6  # position of the padding ball (m): never within reach
+_IN_RANGE = "clip"  # gather mode for indices valid by construction (no out-of-range mask)
 
 
 class ContactGrid:
@@ -173,26 +174,24 @@ class ContactGrid:
         grid); ``overflow``: the cell's list was cut to the capacity.
         """
         cells, inside = self.cells(xy)
-        candidates = jnp.take(jnp.asarray(self.table), cells, axis=0)
-        overflow = jnp.take(jnp.asarray(self.overflow), cells, axis=0)
+        candidates = jnp.take(jnp.asarray(self.table), cells, axis=0, mode=_IN_RANGE)
+        overflow = jnp.take(jnp.asarray(self.overflow), cells, axis=0, mode=_IN_RANGE)
         return cells, candidates, overflow, inside
 
 
-#: With ``nearest`` set, batches of at least this many rollouts rank the candidates (see
-#: :meth:`TerrainContact.pair_terms`): rover6 on hills, this CPU, top-3 of 12 against all 12:
-#: 1.2x faster at 512 and 1024 rollouts, 40x slower at 256, 4x slower at 1.
-RANKED_MIN_BATCH = 512
+#: Default ``nearest`` of :func:`terrain_contact`: one more than the three terrain balls a wheel
+#: resting in a lattice pocket touches; a fifth touching ball raises the overflow flag. rover6 on
+#: hills, 12 candidates a wheel, this CPU: 4 runs 2.5x faster than all 12 at batches 256 and 1024
+#: (0.88 M against 0.35 M rollout-steps/s) and 1.3x at batch 1; 6 is no faster than all 12.
+NEAREST = 4
 
 
 def _sum_candidates(a):
-    """Sum over the trailing candidate axis: as slices for small batches, a reduction for large ones.
+    """Sum over the trailing candidate axis as slices.
 
-    Measured on rover6 (6 wheels x 12 candidates): at batch 1 the reduction ran
-    15x slower than adding the slices; at batch 1024 the slices 13x slower
-    than the reduction (XLA CPU fuses either differently).
+    rover6 on hills, this CPU: as fast as ``jnp.sum`` or faster (up to 1.1x)
+    at every batch size from 1 to 4096.
     """
-    if math.prod(a.shape[1:-1]) >= 256:
-        return jnp.sum(a, axis=-1)
     total = a[..., 0]
     for k in range(1, a.shape[-1]):
         total = total + a[..., k]
@@ -232,10 +231,10 @@ class TerrainContact:
       max_touching: how many terrain balls one contact ball may press at once,
         for the stability check.
       load: expected normal force per contact ball (N), for the stability check.
-      nearest: evaluate the law only for this many closest candidates (a cheap
-        distance test ranks them all); when one more candidate would touch too,
-        :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` is raised. ``None``:
-        every candidate.
+      nearest: evaluate the law only for this many deepest overlaps (a cheap
+        distance test ranks all candidates); when one more candidate would
+        touch too, :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` is
+        raised. ``None``: every candidate (see :data:`NEAREST` for the speed).
     """
 
     def __init__(
@@ -286,8 +285,8 @@ class TerrainContact:
             raise ValueError(f"nearest must be at least max_touching = {self.max_touching}, got {nearest!r}")
         self.nearest = None if nearest is None else int(nearest)
         self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
-        # the candidates' coordinates, four float64 tables of the grid's shape (see _block)
-        coordinate_bytes = 4 * grid.table.size * 8
+        # the candidates' coordinates and the cell floors, one float64 row per cell (see _rows)
+        coordinate_bytes = 5 * grid.capacity * (grid.n_cells + 1) * 8
         limit = getattr(grid, "max_bytes", 2**30)
         if coordinate_bytes > limit:
             raise ValueError(
@@ -318,60 +317,87 @@ class TerrainContact:
         return integrate.verlet(topology, dt, force_hook=self, extra_stiffness=k, extra_damping=z, **kwargs)
 
     # -- kernel ---------------------------------------------------------------
-    def _block(self, dtype):
-        """Each cell's candidates' ``(x, y, z, radius)``: four ``(n_cells + 1, capacity)`` tables."""
-        cache = getattr(self, "_block_cache", None)
+    def _rows(self, dtype):
+        """One row per cell (and the outside row): ``(n_cells + 1, 5, capacity)``.
+
+        The cell's candidates' ``x``, ``y``, ``z`` and radius, then its floor
+        (first column of the fifth line): the lowest contact-ball centre
+        height at which none of its pruned candidates can be touched,
+        ``+_FAR`` for a cell whose list was cut to the capacity (any query
+        there raises the overflow flag), ``-_FAR`` without pruning. One
+        gathered row per contact ball holds all it needs: with separate
+        tables, 4x the terrain area slowed the step by 13 % at batch 1024
+        (the tables outgrow the caches), with one row by 4 %.
+        """
+        cache = getattr(self, "_rows_cache", None)
         if cache is None:
             table = self.grid.table
-            cache = [self._centers[table, 0], self._centers[table, 1], self._centers[table, 2], self._ball_radii[table]]
-            self._block_cache = cache
-        return [jnp.asarray(c, dtype) for c in cache]
+            floor = np.nan_to_num(self.grid.floor, neginf=-_FAR, posinf=_FAR)
+            floor = np.where(self.grid.overflow, _FAR, floor)
+            floors = np.zeros(table.shape)
+            floors[:, 0] = floor
+            columns = [self._centers[table, c] for c in range(3)] + [self._ball_radii[table], floors]
+            cache = np.stack(columns, axis=1)
+            self._rows_cache = cache
+        return jnp.asarray(cache, dtype)
 
     def pair_terms(self, x, v):
         """Per-candidate contact forces on the terrain side and normal magnitudes.
 
         Each contact ball's cell gives its candidates' coordinates as one
-        gathered row per coordinate (not one gather per candidate). With
-        ``nearest`` set, the law runs on ``nearest`` of them and a cheap
-        overlap test on all: from :data:`RANKED_MIN_BATCH` rollouts up, the
-        ``nearest`` deepest overlaps (``lax.top_k``, slow at small batches on
-        this CPU); below, the first ``nearest`` of the cell's list (sorted
-        nearest first when the grid was built). Either way, a touching
-        candidate left out raises :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW`,
-        so a run without the flag had every touching candidate evaluated,
-        whatever its batch. ``nearest`` ``None``: every candidate.
+        gathered row (see :meth:`_rows`). With ``nearest`` set, a cheap
+        overlap test runs on all of them and the law on the ``nearest``
+        deepest overlaps (``lax.top_k``); a touching candidate left out
+        raises :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW`, so a run
+        without the flag had every touching candidate evaluated.
+        ``nearest`` ``None``: every candidate.
 
         Returns ``(f, g, flags)``: ``f`` ``(dim, n_contacts, *batch, k)``
         force on the terrain ball (the contact ball gets ``-f``), ``g`` the
         normal magnitudes ``(n_contacts, *batch, k)`` (N), candidates last.
         """
         idx = self.masses
-        xw = jnp.take(x, idx, axis=1)
-        vw = jnp.take(v, idx, axis=1)
-        cells, _, over, inside = self.grid.lookup(xw[:2])
-        if np.isfinite(self.grid.floor).any():
-            floor = jnp.take(jnp.asarray(np.nan_to_num(self.grid.floor, neginf=-_FAR), xw.dtype), cells, axis=0)
-            over = over | (xw[2] < floor)
-        block = jnp.stack([jnp.take(t, cells, axis=0) for t in self._block(x.dtype)], axis=-2)  # (W, *b, 4, C)
-        # materialised: fused into its consumers, XLA CPU ran the gathers and the law 10-40x slower
-        block = lax.optimization_barrier(block)
+        # indices below are in range by construction; "fill" (jnp.take's default) would add an
+        # out-of-range mask that XLA CPU recomputed inside every consumer of the gathered rows
+        xw = jnp.take(x, idx, axis=1, mode=_IN_RANGE)
+        vw = jnp.take(v, idx, axis=1, mode=_IN_RANGE)
+        cells, inside = self.grid.cells(xw[:2])
+        capacity = self.grid.capacity
+        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=_IN_RANGE)  # (W, *b, 5, C)
+        block, floor = rows[..., :4, :], rows[..., 4, 0]  # (W, *b, 4, C), (W, *b)
+        over = xw[2] < floor  # below the floor, or in a cut cell
         rw = jnp.asarray(self.radii, x.dtype).reshape((len(idx),) + (1,) * (x.ndim - 1))
-        capacity = block.shape[-1]
         k = capacity if self.nearest is None else min(self.nearest, capacity)
         if k < capacity:
             gap2 = sum((xw[c][..., None] - block[..., c, :]) ** 2 for c in range(3))
             reach = block[..., 3, :] + rw
             overlap = reach * reach - gap2  # > 0: touching
-            if math.prod(x.shape[2:]) >= RANKED_MIN_BATCH:
-                deepest, order = lax.top_k(overlap, k + 1)
-                over = over | (deepest[..., k] > 0)  # one more than k touches
-                block = jnp.take_along_axis(block, order[..., None, :k], axis=-1)
-            else:  # the first k of the cell's list (nearest first when the grid was built)
-                over = over | jnp.any(overlap[..., k:] > 0, axis=-1)
-                block = block[..., :k]
+            flat = overlap.reshape(-1, capacity)  # rank 2: XLA CPU's TopK call, not a full sort
+            deepest, order = (a.reshape(overlap.shape[:-1] + (k + 1,)) for a in lax.top_k(flat, k + 1))
+            over = over | (deepest[..., k] > 0)  # one more than k touches
+            block = jnp.take_along_axis(block, order[..., None, :k], axis=-1, mode=_IN_RANGE)
         flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
             jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
         )
+        if self.law == "rolling":
+            a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
+            axle = jnp.take(x, b_idx, axis=1, mode=_IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=_IN_RANGE)
+        else:
+            axle = jnp.zeros_like(xw)
+        # The law runs in a branch of its own, skipped when no contact ball is over the grid
+        # (then every candidate is the far padding ball and every force is zero). The branch
+        # also keeps XLA CPU from fusing the law into each of its consumers (the three force
+        # components, the normal sum, the scatter to the masses), which recomputed it there:
+        # 3-8x slower steps at some batch sizes. (lax.optimization_barrier does not survive
+        # XLA CPU's pipeline.)
+        operands = (xw, vw, axle, block, rw)
+        f, g = lax.cond(jnp.any(inside), self._law, self._no_law, operands)
+        return f, g, flags.astype(jnp.int32)
+
+    def _law(self, operands):
+        """``(f, g)`` of the contact law for each contact ball and candidate (see :meth:`pair_terms`)."""
+        xw, vw, axle_arr, block, rw = operands
+        k = block.shape[-1]
         d_t = tuple(xw[c][..., None] - block[..., c, :] for c in range(3))
         dv_t = tuple(jnp.broadcast_to(vw[c][..., None], block.shape[:-2] + (k,)) for c in range(3))
         distance = block[..., 3, :] + rw
@@ -380,8 +406,6 @@ class TerrainContact:
         )
         vt, _, _ = laws._tangential(dv_t, u)
         if self.law == "rolling":
-            a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
-            axle_arr = jnp.take(x, b_idx, axis=1) - jnp.take(x, a_idx, axis=1)
             axle = tuple(axle_arr[c][..., None] for c in range(3))
             _, a = laws._direction(laws._sub(axle, laws._scale(laws._dot(axle, u), u)))
             v_lat = laws._scale(laws._dot(vt, a), a)
@@ -397,8 +421,13 @@ class TerrainContact:
             speed, t = laws._direction(vt)
             slide = self.friction * g * laws._coulomb(speed, self.slip_velocity, self.smooth)
             f = laws._add(laws._scale(-g, u), laws._scale(slide, t))
-        f, g = lax.optimization_barrier((f, g))
-        return f, g, flags.astype(jnp.int32)
+        return f, g
+
+    @staticmethod
+    def _no_law(operands):
+        block = operands[3]
+        zero = jnp.zeros(block.shape[:-2] + block.shape[-1:], block.dtype)
+        return (zero, zero, zero), zero
 
     def totals(self, x, v):
         """Per contact ball: ``(force (dim, n_contacts, *batch), total normal force (n_contacts, *batch), flags)``."""
@@ -440,7 +469,7 @@ def terrain_contact(
     max_touching=3,
     gravity=9.81,
     max_penetration=0.05,
-    nearest=None,
+    nearest=NEAREST,
 ) -> TerrainContact:
     """The contact hook between a vehicle's wheels and a terrain (and rocks).
 
@@ -455,7 +484,8 @@ def terrain_contact(
       max_penetration: deepest a wheel may sink into a terrain ball before the
         overflow flag is raised (m); it lets the grid drop candidates that only
         a sunken wheel could touch.
-      nearest: the law runs on this many nearest candidates (see :class:`TerrainContact`).
+      nearest: the law runs on this many deepest overlaps (see :class:`TerrainContact`);
+        default :data:`NEAREST`; ``None``: on every candidate.
     """
     centers = np.asarray(terrain.centers, np.float64)
     radii = np.full(centers.shape[0], float(terrain.radius))

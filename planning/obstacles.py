@@ -173,16 +173,16 @@ class GeneralizedObstacles:
     def _forces(self, x, v):
         """Force on each hull ball ``(2, n_hull, *batch)`` and flags, from kernel-layout ``x``, ``v``."""
         grid = self.grid
-        xw = jnp.take(x, self.masses, axis=1)[:2]
-        vw = jnp.take(v, self.masses, axis=1)[:2]
+        xw = jnp.take(x, self.masses, axis=1, mode="clip")[:2]  # valid indices: no out-of-range mask
+        vw = jnp.take(v, self.masses, axis=1, mode="clip")[:2]
         _, cand, over, _ = grid.lookup(xw)  # candidates (H, *b, C)
         flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
         centers = jnp.asarray(grid.padded_centers()[:, :2].T, x.dtype)  # (2, n + 1)
         radii = jnp.asarray(grid.padded_radii(), x.dtype)
         near = jnp.moveaxis(cand, -1, 0)  # (C, H, *b)
-        pc = jnp.take(centers, near, axis=1)
+        pc = jnp.take(centers, near, axis=1, mode="clip")
         rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
-        distance = jnp.take(radii, near) + rw[None] + self.safety_distance
+        distance = jnp.take(radii, near, mode="clip") + rw[None] + self.safety_distance
         d = (pc[0] - xw[0][None], pc[1] - xw[1][None])  # from the hull ball to the obstacle ball
         dv = (-jnp.broadcast_to(vw[0][None], pc.shape[1:]), -jnp.broadcast_to(vw[1][None], pc.shape[1:]))
         g, _, u = laws._buttress_magnitude(

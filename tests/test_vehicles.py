@@ -63,6 +63,40 @@ def test_contact_overflow_is_flagged_not_silent():
         assert integrate.describe_flags(int(final.flags)) == (["contact_overflow"] if expect else [])
 
 
+def test_the_nearest_overlaps_give_the_forces_of_every_candidate():
+    """The default law on the ``NEAREST`` deepest overlaps against the law on every candidate.
+
+    A batch of rover6 states on hills, sharded over the devices: where no flag
+    is raised the totals agree to float32 round-off (the candidates are summed
+    in another order); a contact ball off the grid feels nothing.
+    """
+    surface = terrain.hills(size=(8.0, 6.0), height=0.4, seed=2)
+    ground = terrain.place_on_heightfield(surface, radius=0.15)
+    net, sim, hook, rover = vehicle_world("rover6", ground, start=(0.0, 0.0, 0.5), target=(3.0, 0.0, 0.5))
+    assert hook.nearest == contacts.NEAREST < hook.grid.capacity
+    every = contacts.terrain_contact(ground, rover, nearest=None)
+    rng = np.random.default_rng(0)
+    starts = []
+    for _ in range(8):
+        p = np.asarray(net.positions, np.float64).copy()
+        p[:, :2] += rng.uniform(-1.5, 1.5, 2)
+        starts.append(p)
+    batch = sim.init(jnp.asarray(np.stack(starts), jnp.float32))
+    final, _ = integrate.batch_rollout(sim, batch, net.params, 600)  # dropped and settling on the hills
+    x, v = integrate._to_kernel(final.position), integrate._to_kernel(sim.velocity(final))
+    f_few, g_few, flags = hook.totals(x, v)
+    f_all, g_all, _ = every.totals(x, v)
+    assert np.all(np.asarray(flags) == 0) and np.all(np.asarray(final.flags) == 0)
+    assert float(jnp.min(jnp.sum(g_all, axis=0))) > 0.5 * rover.total_mass * G  # the rovers rest on the ground
+    np.testing.assert_allclose(np.asarray(g_few), np.asarray(g_all), rtol=1e-4, atol=1e-2)
+    np.testing.assert_allclose(np.asarray(f_few), np.asarray(f_all), rtol=1e-4, atol=1e-2)
+    # off the grid: zero force and the off-terrain flag
+    far = x.at[:2].add(100.0)
+    f_far, g_far, flags_far = hook.totals(far, v)
+    assert float(jnp.max(jnp.abs(f_far))) == 0.0 and float(jnp.max(g_far)) == 0.0
+    assert np.all(np.asarray(flags_far) & integrate.FLAG_OFF_TERRAIN)
+
+
 # -- rolling ---------------------------------------------------------------------
 
 
@@ -320,7 +354,7 @@ def test_contact_tables_too_large_for_memory_are_refused_with_the_numbers():
         wheels=np.array([0]), wheel_radius=np.array([0.17]), axles=None, contact_law="contact", total_mass=10.0
     )
     hook = contacts.terrain_contact(ground, ball)
-    need = 4 * hook.grid.table.size * 8
+    need = 5 * hook.grid.table.size * 8
     hook.grid.max_bytes = need - 1  # as if the limit were just below what the coordinates need
     with pytest.raises(ValueError, match=r"contact tables of \d+ cells x \d+ candidates would need about"):
         contacts.TerrainContact(hook.grid, hook.masses, hook.radii, law="contact")
