@@ -1,18 +1,23 @@
 """Tuning target placements: rollouts and wall time to the first passing placement, per method.
 
-    python benchmarks/bench_tune.py --json [--seeds 5] [--starts 8] [--iters 8]
+    python benchmarks/bench_tune.py --json [--seeds 5] [--iters 8] [--starts 8 | --sizes adam=1,2,4 cem=8]
 
-One JSON line per (scenario, method): ``{"scenario", "method",
+One JSON line per (scenario, method, starts): ``{"scenario", "method",
 "rollouts_to_first_success", "wall_s_to_first_success", "final_success",
 "peak_rss_mb", ...}``, medians over the seeds (``null`` when fewer than half
 the seeds found a success; ``final_success`` is the fraction of seeds that
-did). Every run starts from a failing placement (``STARTS``: the first
+did). ``--starts`` takes several sizes (the multi-start of adam, the
+population of cem and random); then a line ``{"case": "rollout_ratio",
+"scenario", ...}`` per scenario compares each method at its own best size:
+the fewest median rollouts among the sizes at which every seed succeeded.
+
+Every run starts from a failing placement (``STARTS``: the first
 target too early in the turn, so the train jams on the inner rock) of
 ``corridor_train.toml`` and of an S-bend variant of it (a second turn to the
 right past a third rock), with the starts spread by 5 cm, stops at the first
 iterate the exact laws judge a success, and counts rollouts the same way for
 every method (see :mod:`planning.tune`); adam's learning rate is 0.3 m.
-Each (scenario, method) runs in its own process, so ``peak_rss_mb`` is its
+Each (scenario, method, size) runs in its own process, so ``peak_rss_mb`` is its
 own peak resident memory, compile included.
 
 A last line ``{"case": "gradient_memory", ...}`` is the peak memory of one
@@ -35,6 +40,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 METHODS = ("adam", "cem", "random", "hybrid")
+# Sizes tried by default (adam's multi-start, the population of cem and random): each method is
+# compared at its own best. cem at 4 succeeds on 2 and 1 seeds of 5, at 16 it needs more rollouts
+# than at 8; adam at 1 start fails the S-bend.
+DEFAULT_SIZES = {"adam": [1, 2, 4, 8], "cem": [4, 8, 16], "random": [8], "hybrid": [8]}
 
 
 def scenarios():
@@ -143,37 +152,73 @@ def _median(values):
     return statistics.median(found)
 
 
+def rollout_ratio(name, lines, gradient="adam", baseline="cem"):
+    """Each method at its best size (fewest median rollouts, every seed a success), gradient against baseline."""
+    best = {}
+    for line in lines:
+        n = line["rollouts_to_first_success"]
+        if line["final_success"] < 1.0 or n is None:
+            continue
+        if line["method"] not in best or n < best[line["method"]]["rollouts_to_first_success"]:
+            best[line["method"]] = line
+    if gradient not in best or baseline not in best:
+        return None
+    g, b = best[gradient], best[baseline]
+    return {
+        "case": "rollout_ratio",
+        "scenario": name,
+        "best": {m: {"starts": v["starts"], "rollouts": v["rollouts_to_first_success"]} for m, v in best.items()},
+        "ratio": b["rollouts_to_first_success"] / g["rollouts_to_first_success"],
+        "sizes_tried": sorted({line["starts"] for line in lines}),
+    }
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--starts", type=int, default=8)
+    parser.add_argument("--starts", type=int, nargs="+", help="sizes for every method (default: DEFAULT_SIZES)")
+    parser.add_argument(
+        "--sizes", nargs="+", default=[], metavar="METHOD=N,N", help="sizes of one method (instead of --starts)"
+    )
     parser.add_argument("--iters", type=int, default=8)
     parser.add_argument("--spread", type=float, default=0.05, help="m, of the starts and sampling methods")
     parser.add_argument("--only", choices=["corridor_train", "corridor_sbend", "memory"])
     parser.add_argument("--methods", default=",".join(METHODS))
     args = parser.parse_args()
+    sizes = {m: list(args.starts or DEFAULT_SIZES[m]) for m in args.methods.split(",")}
+    for item in args.sizes:
+        method, _, values = item.partition("=")
+        if method not in sizes or not values:
+            parser.error(f"--sizes {item!r}: expected METHOD=N,N with METHOD one of {', '.join(sizes)}")
+        sizes[method] = [int(v) for v in values.split(",")]
     names = ["corridor_train", "corridor_sbend"] if args.only in (None,) else [args.only]
     for name in names:
         if name == "memory":
             continue
+        lines = []
         for method in args.methods.split(","):
-            out = _in_process(_run_case, (name, method, args.seeds, args.starts, args.iters, args.spread))
-            rows = out["rows"]
-            line = {
-                "scenario": name,
-                "method": method,
-                "rollouts_to_first_success": _median([r["rollouts"] for r in rows]),
-                "wall_s_to_first_success": _median([r["wall_s"] for r in rows]),
-                "final_success": sum(r["success"] for r in rows) / len(rows),
-                "peak_rss_mb": round(out["peak_rss_mb"]),
-                "seeds": len(rows),
-                "starts": args.starts,
-                "iters": args.iters,
-                "spread": args.spread,
-                "runs": rows,
-            }
-            print(json.dumps(line) if args.json else line, flush=True)
+            for starts in sizes[method]:
+                out = _in_process(_run_case, (name, method, args.seeds, starts, args.iters, args.spread))
+                rows = out["rows"]
+                line = {
+                    "scenario": name,
+                    "method": method,
+                    "rollouts_to_first_success": _median([r["rollouts"] for r in rows]),
+                    "wall_s_to_first_success": _median([r["wall_s"] for r in rows]),
+                    "final_success": sum(r["success"] for r in rows) / len(rows),
+                    "peak_rss_mb": round(out["peak_rss_mb"]),
+                    "seeds": len(rows),
+                    "starts": starts,
+                    "iters": args.iters,
+                    "spread": args.spread,
+                    "runs": rows,
+                }
+                lines.append(line)
+                print(json.dumps(line) if args.json else line, flush=True)
+        summary = rollout_ratio(name, lines)
+        if summary is not None:
+            print(json.dumps(summary) if args.json else summary, flush=True)
     if args.only in (None, "memory"):
         out = _in_process(_memory_case)
         print(json.dumps(out) if args.json else out, flush=True)
