@@ -28,6 +28,7 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from mass_net import laws
 from mass_net import network as network_lib
@@ -183,13 +184,27 @@ class GeneralizedObstacles:
         pc = jnp.take(centers, near, axis=1, mode="clip")
         rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
         distance = jnp.take(radii, near, mode="clip") + rw[None] + self.safety_distance
+        # The law in a branch of its own (skipped when every candidate is the far padding ball, where
+        # it is zero), so that XLA CPU cannot fuse it into each consumer and recompute it there, as
+        # in mass_net.contacts.TerrainContact.pair_terms.
+        fx, fy = lax.cond(jnp.any(near < self.n_balls), self._law, self._no_law, (pc, xw, vw, distance))
+        # pushes the hull ball away; summed over the candidates as slices (see contacts._sum_leading)
+        return (_sum_leading(fx), _sum_leading(fy)), flags
+
+    def _law(self, operands):
+        """Per-candidate force ``(fx, fy)`` ``(C, n_hull, *batch)`` on the hull balls."""
+        pc, xw, vw, distance = operands
         d = (pc[0] - xw[0][None], pc[1] - xw[1][None])  # from the hull ball to the obstacle ball
         dv = (-jnp.broadcast_to(vw[0][None], pc.shape[1:]), -jnp.broadcast_to(vw[1][None], pc.shape[1:]))
         g, _, u = laws._buttress_magnitude(
             d, dv, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
         )
-        # pushes the hull ball away; summed over the candidates as slices (see contacts._sum_leading)
-        return (_sum_leading(-g * u[0]), _sum_leading(-g * u[1])), flags
+        return -g * u[0], -g * u[1]
+
+    @staticmethod
+    def _no_law(operands):
+        zero = jnp.zeros_like(operands[3])
+        return zero, zero
 
     def __call__(self, x, v, params_k, step):
         """The force hook: ``(force (dim, n, *batch), flags)`` in the kernel layout."""
