@@ -47,7 +47,7 @@ def hilly_terrain(balls_per_side, seed=1):
     return terrain.place_on_heightfield(surface, radius=RADIUS)
 
 
-def rover_world(ground, nearest=None):
+def rover_world(ground, nearest=NEAREST):
     b = NetworkBuilder(3)
     rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
     target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]

@@ -287,7 +287,7 @@ class TerrainContact:
         self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
         # the candidates' coordinates and the cell floors, one float64 row per cell (see _rows)
         coordinate_bytes = 5 * grid.capacity * (grid.n_cells + 1) * 8
-        limit = getattr(grid, "max_bytes", 2**30)
+        limit = grid.max_bytes
         if coordinate_bytes > limit:
             raise ValueError(
                 f"the contact tables of {grid.n_cells} cells x {grid.capacity} candidates would need about "

@@ -32,7 +32,7 @@ from jax import lax
 
 from mass_net import laws
 from mass_net import network as network_lib
-from mass_net.contacts import ContactGrid, _sum_leading
+from mass_net.contacts import _IN_RANGE, ContactGrid, _sum_leading
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW
 
 __all__ = ["GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]
@@ -174,16 +174,16 @@ class GeneralizedObstacles:
     def _forces(self, x, v):
         """Force on each hull ball ``(2, n_hull, *batch)`` and flags, from kernel-layout ``x``, ``v``."""
         grid = self.grid
-        xw = jnp.take(x, self.masses, axis=1, mode="clip")[:2]  # valid indices: no out-of-range mask
-        vw = jnp.take(v, self.masses, axis=1, mode="clip")[:2]
+        xw = jnp.take(x, self.masses, axis=1, mode=_IN_RANGE)[:2]  # valid indices: no out-of-range mask
+        vw = jnp.take(v, self.masses, axis=1, mode=_IN_RANGE)[:2]
         _, cand, over, _ = grid.lookup(xw)  # candidates (H, *b, C)
         flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
         centers = jnp.asarray(grid.padded_centers()[:, :2].T, x.dtype)  # (2, n + 1)
         radii = jnp.asarray(grid.padded_radii(), x.dtype)
         near = jnp.moveaxis(cand, -1, 0)  # (C, H, *b)
-        pc = jnp.take(centers, near, axis=1, mode="clip")
+        pc = jnp.take(centers, near, axis=1, mode=_IN_RANGE)
         rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
-        distance = jnp.take(radii, near, mode="clip") + rw[None] + self.safety_distance
+        distance = jnp.take(radii, near, mode=_IN_RANGE) + rw[None] + self.safety_distance
         # The law in a branch of its own (skipped when every candidate is the far padding ball, where
         # it is zero), so that XLA CPU cannot fuse it into each consumer and recompute it there, as
         # in mass_net.contacts.TerrainContact.pair_terms.
