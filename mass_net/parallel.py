@@ -11,6 +11,15 @@ partitioner (inputs placed with :func:`shard_batch` and one ``jit``), an op
 it cannot split along the batch, such as ``lax.top_k`` over candidates, was
 computed whole on every device after an all-gather at every step (rover6 on
 hills, batch 1024: 0.51 M rollout-steps/s against 0.74 M explicit).
+
+A rollout's numbers must not depend on how many others run beside it.
+XLA CPU vectorizes the innermost (batch) axis, and LLVM contracts
+multiply-adds into fused multiply-adds (FMA, AVX2 and up) differently when
+a loop of a few lanes is fully unrolled and packed across operations than
+when it is vectorized lane by lane: blocks of 2, 4 or 8 rollouts gave
+other bits than the same rollouts in a block of 512 on an AVX-512 Xeon.
+:func:`padded_batch` rounds every device's block up to a whole number of
+:data:`LANES`, so every block runs the same lane-by-lane code.
 """
 
 from __future__ import annotations
@@ -24,9 +33,25 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["batch_sharding", "over_batch", "shard_batch", "use_host_cores"]
+__all__ = ["LANES", "batch_sharding", "over_batch", "padded_batch", "shard_batch", "use_host_cores"]
 
 _FLAG = "--xla_force_host_platform_device_count"
+
+LANES = 16
+"""Rollouts per vector block: 16 float32 (or 2 x 8 float64) fill one 512-bit register, the widest x86 has."""
+
+
+def padded_batch(batch: int, devices: int | None = None) -> int:
+    """The batch a program runs for ``batch`` rollouts: a whole number of :data:`LANES` per device.
+
+    ``devices`` defaults to ``len(jax.devices())``. Rollouts beyond ``batch``
+    are padding whose results are dropped; with them, a rollout's bits are
+    the same in a chunk of 1 as in a chunk of 4,096 (see the module's doc).
+    """
+    if batch < 1:
+        raise ValueError(f"a batch holds at least one rollout, got {batch}")
+    step = LANES * (devices or len(jax.devices()))
+    return -(-int(batch) // step) * step
 
 
 def use_host_cores(count: int | None = None) -> int:

@@ -181,13 +181,14 @@ def placements_from_args(args, scn):
 # -- evaluate --------------------------------------------------------------------------------------
 
 
-def _fingerprint(scn, placements, batch_size, record_every):
+def _fingerprint(scn, placements, record_every):
+    """What a results file's plans depend on. Not the batch size: a plan's bits do not (``Evaluator``)."""
     from planning import scenario as scenario_lib
 
     h = hashlib.sha256()
     h.update(json.dumps(scenario_lib.to_dict(scn), sort_keys=True, default=str).encode())
     h.update(np.ascontiguousarray(placements, np.float64).tobytes())
-    h.update(f"{batch_size}:{record_every}".encode())
+    h.update(f"{record_every}".encode())
     return h.hexdigest()[:16]
 
 
@@ -267,7 +268,7 @@ def cmd_evaluate(args):
             f"(half this machine's memory is {0.5 * _memory_limit() / 2**30:.1f} GiB); "
             "lower --batch-size or raise --record-every"
         )
-    fingerprint = _fingerprint(scn, placements, ev.batch_size, record_every)
+    fingerprint = _fingerprint(scn, placements, record_every)
     plans = []
     out = Path(args.out) if args.out else None
     if args.resume and out.exists():
@@ -277,13 +278,17 @@ def cmd_evaluate(args):
             raise BadInput(f"{out}: cannot resume from it: {err}") from None
         if previous.get("fingerprint") != fingerprint:
             raise BadInput(
-                f"{out}: was written for another scenario, placements or batch size "
+                f"{out}: was written for another scenario, placements or recording "
                 f"(fingerprint {previous.get('fingerprint')} != {fingerprint}); remove it or drop --resume"
             )
         plans = previous["plans"]
     parts = Path(str(args.trajectories) + ".parts") if args.trajectories else None
     if parts and not args.resume and parts.exists():
         shutil.rmtree(parts)
+    if parts and parts.exists():  # a chunk whose plans did not reach the results file runs again
+        for stale in parts.glob("chunk_*.npz"):
+            if int(stale.stem.split("_")[1]) >= len(plans):
+                stale.unlink()
     t0 = time.perf_counter()
     bar = tqdm(total=n, initial=len(plans), unit="plan", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
 
@@ -301,7 +306,7 @@ def cmd_evaluate(args):
             "plans": plans,
         }
 
-    for lo in range(len(plans) - len(plans) % ev.batch_size, n, ev.batch_size):
+    for lo in range(len(plans), n, ev.batch_size):  # resumable with another --batch-size
         metrics, records = ev.chunk(placements[lo : lo + ev.batch_size])
         for i, m in enumerate(metrics):
             m["index"] = lo + i

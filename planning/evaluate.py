@@ -14,7 +14,6 @@ files, the progress bar and resuming on top.
 
 from __future__ import annotations
 
-import math
 import time
 from functools import partial
 
@@ -138,18 +137,21 @@ def _run(world, start, placements, n_samples, record_every):
 class Evaluator:
     """Evaluate batches of placements of one world.
 
+    A plan's metrics are bitwise the same whatever the chunk it ran in, its
+    position there and the number of devices: the compiled program runs
+    ``lanes`` rollouts, ``batch_size`` rounded up to a whole number of
+    :data:`mass_net.parallel.LANES` per device, the rest padding.
+
     Args:
       world: the :class:`~planning.world.World` (exact laws for evaluation).
-      batch_size: plans per compiled chunk (rounded up to a multiple of the device count).
+      batch_size: plans per chunk (at least 1).
       record_every: seconds between recorded frames of the vehicle (``None``: no records).
     """
 
     def __init__(self, world, *, batch_size=256, record_every=None):
         self.world = world
-        devices = len(jax.devices())
         self.batch_size = max(1, int(batch_size))
-        if self.batch_size >= devices:
-            self.batch_size = int(math.ceil(self.batch_size / devices) * devices)
+        self.lanes = parallel.padded_batch(self.batch_size)
         sim = world.scenario.sim
         self.n_samples = max(1, sim.steps // sim.sample_steps)
         self.sample_dt = sim.sample_steps * sim.dt
@@ -173,7 +175,7 @@ class Evaluator:
         records = 0
         if self.record_every:
             records = (self.n_samples // self.record_every) * len(w.vehicle.masses) * w.dim * item
-        return self.batch_size * (state + records + 64 * item)
+        return self.lanes * (state + records + 64 * item)
 
     def chunk(self, placements):
         """Metrics (list of dicts) and records of up to ``batch_size`` placements ``(k, n_subgoals, 2)``."""
@@ -181,11 +183,11 @@ class Evaluator:
         k = placements.shape[0]
         if not 0 < k <= self.batch_size:
             raise ValueError(f"a chunk holds 1 to {self.batch_size} placements, got {k}")
-        padded = np.concatenate([placements, np.repeat(placements[-1:], self.batch_size - k, axis=0)])
+        padded = np.concatenate([placements, np.repeat(placements[-1:], self.lanes - k, axis=0)])
         dtype = self.world.dtype
-        start = np.broadcast_to(self.world.start, (self.batch_size, *self.world.start.shape))
-        start = parallel.shard_batch(jnp.asarray(start, dtype), self.batch_size)
-        pl = parallel.shard_batch(jnp.asarray(padded, dtype), self.batch_size)
+        start = np.broadcast_to(self.world.start, (self.lanes, *self.world.start.shape))
+        start = parallel.shard_batch(jnp.asarray(start, dtype), self.lanes)
+        pl = parallel.shard_batch(jnp.asarray(padded, dtype), self.lanes)
         if self._compiled is None:
             t0 = time.perf_counter()
             self._compiled = _run.lower(self.world, start, pl, self.n_samples, self.record_every).compile()

@@ -108,7 +108,8 @@ def test_interrupted_and_resumed_evaluate_equals_an_uninterrupted_one(tmp_path, 
     halfway = json.loads(part.read_text())
     assert not halfway["complete"] and len(halfway["plans"]) == 4
     monkeypatch.setattr(Evaluator, "chunk", real_chunk)
-    assert cli.main([*argv, "--resume"]) == 0
+    resumed = [a if a != "2" else "3" for a in argv]  # another --batch-size: a plan's bits do not depend on it
+    assert cli.main([*resumed, "--resume"]) == 0
     a, b = json.loads(full.read_text()), json.loads(part.read_text())
     assert a["plans"] == b["plans"] and a["summary"] == b["summary"] and b["complete"]
     with np.load(tmp_path / "full.npz") as x, np.load(tmp_path / "part.npz") as y:

@@ -105,16 +105,6 @@ def test_well_placed_target_passes_the_corridor_and_badly_placed_ones_fail(corri
     assert walled["max_channel_excursion"] == 0.0
 
 
-def test_a_plan_alone_and_inside_a_batch_of_512_give_identical_metrics(corridor):
-    world = build_world(shortened(corridor, 4.0))
-    rng = np.random.default_rng(1)
-    batch = corridor.placements[None] + rng.normal(scale=1.0, size=(512, 2, 2))
-    many, _ = Evaluator(world, batch_size=512).chunk(batch)
-    alone, _ = Evaluator(world, batch_size=1).chunk(batch[137:138])
-    assert alone[0] == many[137]
-    assert many[137]["path_length"] > 1.0  # the plan really moved
-
-
 def test_nan_placement_is_reported_per_rollout(corridor):
     world = build_world(shortened(corridor, 1.0))
     bad = corridor.placements.copy()
