@@ -3,7 +3,15 @@
     x_(n+1) = 2 x_n - x_(n-1) + dt^2 F_n / m        (fixed masses: x_(n+1) = x_n)
 
 with the backward-difference velocity ``v_n = (x_n - x_(n-1)) / dt`` used by
-every velocity-dependent law, so the scheme stays explicit. ``F_n`` is the sum
+every velocity-dependent law, so the scheme stays explicit. It is carried in
+displacement form, ``(x_n, d_n = x_n - x_(n-1))``::
+
+    d_(n+1) = d_n + dt^2 F_n / m,    x_(n+1) = x_n + d_(n+1)
+
+the same scheme with the same stability bound, but a small acceleration
+accumulates in the small ``d`` instead of being added to the large ``x``: in
+float32 at 8 m from the origin, ``2 x_n - x_(n-1) + dt^2 a`` rounds away any
+``a`` under about 0.5 m/s^2 at dt = 1 ms (a false stiction of 1.4 N on 3 kg). ``F_n`` is the sum
 of the link forces, gravity ``m g``, medium drag ``-c v``, the external forces
 of the step and any force hook (contacts found at run time, targets).
 
@@ -63,7 +71,7 @@ class State:
 
     Attributes:
       position: ``(n_masses, dim)`` x_n (m).
-      previous_position: ``(n_masses, dim)`` x_(n-1) (m).
+      displacement: ``(n_masses, dim)`` d_n = x_n - x_(n-1) (m), the last step's motion.
       step: int32, steps taken.
       first_bad_step: int32, first step whose positions were not finite or
         beyond the position limit, ``-1`` while none.
@@ -72,10 +80,15 @@ class State:
     """
 
     position: jnp.ndarray
-    previous_position: jnp.ndarray
+    displacement: jnp.ndarray
     step: jnp.ndarray
     first_bad_step: jnp.ndarray
     flags: jnp.ndarray
+
+    @property
+    def previous_position(self):
+        """x_(n-1) = x_n - d_n (m), rounded to the positions' precision."""
+        return self.position - self.displacement
 
     @property
     def diverged(self):
@@ -215,7 +228,7 @@ class Verlet:
     def init(self, positions, velocities=None) -> State:
         """State at rest (or moving at ``velocities``, m/s) at ``positions`` (m).
 
-        ``x_(-1) = x_0 - dt v_0``; a leading batch axis is kept.
+        ``d_0 = dt v_0``; a leading batch axis is kept.
         """
         x = jnp.asarray(positions)
         v = jnp.zeros_like(x) if velocities is None else jnp.asarray(velocities, x.dtype)
@@ -224,7 +237,7 @@ class Verlet:
         batch = x.shape[:-2]
         return State(
             position=x,
-            previous_position=x - self.dt * v,
+            displacement=self.dt * v,
             step=jnp.zeros(batch, jnp.int32),
             first_bad_step=-jnp.ones(batch, jnp.int32),
             flags=jnp.zeros(batch, jnp.int32),
@@ -232,7 +245,22 @@ class Verlet:
 
     def velocity(self, state: State):
         """Backward-difference velocity ``(x_n - x_(n-1)) / dt`` (m/s)."""
-        return (state.position - state.previous_position) / self.dt
+        return state.displacement / self.dt
+
+    def kernel_init(self, x):
+        """The kernel carry at rest at positions ``x``: ``(dim, n, *batch)`` (m)."""
+        batch = x.shape[2:]
+        return (
+            x,
+            jnp.zeros_like(x),
+            jnp.zeros(batch, jnp.int32),
+            -jnp.ones(batch, jnp.int32),
+            jnp.zeros(batch, jnp.int32),
+        )
+
+    def kernel_velocity(self, carry):
+        """Backward-difference velocity of a kernel carry, ``(dim, n, *batch)`` (m/s)."""
+        return carry[1] / self.dt
 
     def step(self, state: State, params, external_force=None) -> State:
         """One step of one world; ``external_force``: ``(n_masses, dim)`` N."""
@@ -271,24 +299,26 @@ class Verlet:
         """One step in the kernel layout.
 
         Args:
-          carry: ``(x, x_prev, step, first_bad_step, flags)`` with positions
-            ``(dim, n, *batch)`` and per-rollout int32 counters.
+          carry: ``(x, d, step, first_bad_step, flags)`` with positions ``x``
+            and displacements ``d = x_n - x_(n-1)``, both ``(dim, n, *batch)``,
+            and per-rollout int32 counters (:meth:`kernel_init`).
           params_k: :class:`~mass_net.network.Params` in the kernel layout.
           external: ``None`` or a force broadcastable to ``(dim, n, *batch)`` (N).
         """
-        x, xp, n, bad, flags = carry
+        x, d, n, bad, flags = carry
         dt = self.dt
         nb = x.ndim - 2
-        total, raised = self.total_force(params_k, x, (x - xp) / dt, n, external)
+        total, raised = self.total_force(params_k, x, d / dt, n, external)
         if raised is not None:
             flags = flags | raised
         mass = params_k.mass
         fixed = jnp.asarray(self.topology.fixed).reshape((1, -1) + (1,) * nb)
-        x_new = jnp.where(fixed, x, 2.0 * x - xp + (dt * dt) * total / mass[None])
+        d_new = jnp.where(fixed, 0.0, d + (dt * dt) * total / mass[None])
+        x_new = x + d_new
         finite = jnp.all(jnp.isfinite(x_new) & (jnp.abs(x_new) <= self.position_limit), axis=(0, 1))
         step_now = n + 1
         bad = jnp.where((bad < 0) & ~finite, step_now, bad)
-        return x_new, x, step_now, bad, flags
+        return x_new, d_new, step_now, bad, flags
 
 
 def verlet(topology, dt, **kwargs) -> Verlet:
@@ -342,8 +372,8 @@ def _kernel_rollout(integ, carry, params_k, external, steps, every, checkpoint):
 
     def record_body(c, _):
         c = _advance(integ, c, params_k, external, every, checkpoint, start)
-        x, xp, n = c[0], c[1], c[2]
-        return c, (x, (x - xp) / integ.dt, jnp.max(n))
+        x, d, n = c[0], c[1], c[2]
+        return c, (x, d / integ.dt, jnp.max(n))
 
     if checkpoint:
         record_body = jax.checkpoint(record_body)
@@ -355,7 +385,7 @@ def _kernel_rollout(integ, carry, params_k, external, steps, every, checkpoint):
 def _carry_from_state(state):
     return (
         _to_kernel(state.position),
-        _to_kernel(state.previous_position),
+        _to_kernel(state.displacement),
         state.step,
         state.first_bad_step,
         state.flags,
@@ -363,8 +393,8 @@ def _carry_from_state(state):
 
 
 def _state_from_carry(carry):
-    x, xp, n, bad, flags = carry
-    return State(_from_kernel(x), _from_kernel(xp), n, bad, flags)
+    x, d, n, bad, flags = carry
+    return State(_from_kernel(x), _from_kernel(d), n, bad, flags)
 
 
 def _external_kernel(external, batched, nb):

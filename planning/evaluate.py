@@ -75,31 +75,28 @@ def rollout_plans(world, start, placements, *, n_samples, record_every=None, che
       checkpoint: rematerialise each sample's steps in a gradient (memory like the number of samples).
 
     Returns:
-      ``(carry, acc, records)``: the final integrator carry ``(x, x_prev, step,
-      first_bad_step, flags)`` in the kernel layout, the metric accumulators,
+      ``(carry, acc, records)``: the final integrator carry ``(x, d, step,
+      first_bad_step, flags)`` in the kernel layout (``Verlet.kernel_step``), the metric accumulators,
       and ``(n_records, dim, n_vehicle, batch)`` positions or ``None``.
     """
     integ = world.integ
     mon = Monitor(world)
-    dt = integ.dt
     steps = world.scenario.sim.sample_steps
     x = _to_kernel(start)
-    batch = x.shape[2:]
-    carry = (x, x, jnp.zeros(batch, jnp.int32), -jnp.ones(batch, jnp.int32), jnp.zeros(batch, jnp.int32))
-    pk = _kernel_params(world.net.params, None, len(batch))
+    carry = integ.kernel_init(x)
+    pk = _kernel_params(world.net.params, None, x.ndim - 2)
     placements_k = jnp.moveaxis(placements, 0, -1)  # (S, 2, *batch)
     acc = mon.init(x)
 
     def one_step(c, weights):
-        v = (c[0] - c[1]) / dt
-        ext = _pull_external(world, placements_k, weights, c[0], v)
+        ext = _pull_external(world, placements_k, weights, c[0], integ.kernel_velocity(c))
         return integ.kernel_step(c, pk, ext)
 
     def sample(state, _):
         c, a = state
         weights = targets_lib.mixture(a["q"])
         c = lax.scan(lambda cc, _: (one_step(cc, weights), None), c, None, length=steps)[0]
-        a = mon.update(a, c[0], (c[0] - c[1]) / dt)
+        a = mon.update(a, c[0], integ.kernel_velocity(c))
         return (c, a), None
 
     if checkpoint:

@@ -65,8 +65,7 @@ class WorldEnvironment:
 
     def init(self, dtype):
         x = _to_kernel(jnp.asarray(self.world.start[None], dtype))  # (dim, n, 1)
-        one = (1,)
-        carry = (x, x, jnp.zeros(one, jnp.int32), -jnp.ones(one, jnp.int32), jnp.zeros(one, jnp.int32))
+        carry = self.world.integ.kernel_init(x)
         return (carry, self.monitor.init(x), jnp.zeros((), jnp.int32))
 
     def step(self, state, target_position, target_velocity):
@@ -74,9 +73,8 @@ class WorldEnvironment:
         world = self.world
         law = world.targets
         integ = world.integ
-        dt = integ.dt
-        x, xp = carry[0], carry[1]
-        v = (x - xp) / dt
+        x = carry[0]
+        v = integ.kernel_velocity(carry)
         dtype = x.dtype
         pk = _kernel_params(world.net.params, None, 1)
         placements = jnp.asarray(self.placements, dtype).at[self.driven].set(target_position)[..., None]
@@ -98,7 +96,7 @@ class WorldEnvironment:
         k = k + 1
         acc = lax.cond(
             k % self.sample_steps == 0,
-            lambda a: self.monitor.update(a, carry[0], (carry[0] - carry[1]) / dt),
+            lambda a: self.monitor.update(a, carry[0], integ.kernel_velocity(carry)),
             lambda a: a,
             acc,
         )

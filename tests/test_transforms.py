@@ -135,7 +135,7 @@ def test_gradient_equals_central_difference(x64):
     weights = jnp.asarray(np.random.default_rng(5).normal(size=net.positions.shape))
 
     def loss(x0, push, stiffness, damping):
-        s = state.replace(position=x0, previous_position=x0 - (state.position - state.previous_position))
+        s = state.replace(position=x0)
         links = dict(net.params.links)
         links["frame"] = {**links["frame"], "stiffness": stiffness * jnp.ones(10 + 2)}
         links["wheel"] = {**links["wheel"], "damping": damping}
