@@ -15,6 +15,7 @@ Real obstacles (rocks) are balls too and join the same grid.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import jax.numpy as jnp
@@ -25,7 +26,7 @@ from mass_net import integrate, laws
 from mass_net import network as network_lib
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
 
-__all__ = ["NEAREST", "ContactGrid", "TerrainContact", "terrain_contact"]
+__all__ = ["NEAREST", "ContactGrid", "Relief", "TerrainContact", "terrain_contact"]
 
 _FAR = 1.0e6  # position of the padding ball (m): never within reach
 _IN_RANGE = "clip"  # gather mode for indices valid by construction (no out-of-range mask)
@@ -206,6 +207,54 @@ def _sum_leading(a):
     return total
 
 
+class Relief:
+    """A height offset of the ground per rollout: bilinear in a grid of each rollout's sample.
+
+    Args:
+      heights: ``(n_samples, rows, cols)`` offsets (m), ``heights[k, i, j]`` at
+        ``(x0 + j spacing, y0 + i spacing)``; outside the grid the nearest edge value.
+      origin: ``(x0, y0)`` (m).
+      spacing: grid spacing (m).
+      sample: ``(*batch)`` int32, the sample (first axis of ``heights``) each rollout uses.
+
+    The offset is evaluated once per contact ball at its centre and shifts
+    every candidate under it: the relief is smooth on the scale of a wheel's
+    footprint (its correlation length is metres, a footprint centimetres),
+    so the ground under a wheel moves up or down; the vehicle feels the
+    relief's slopes through the different heights under its wheels.
+    """
+
+    def __init__(self, heights, origin, spacing, sample):
+        self.heights = heights
+        self.origin = (float(origin[0]), float(origin[1]))
+        self.spacing = float(spacing)
+        self.sample = sample
+
+    def at(self, x, y, xp=jnp):
+        """The offset (m) at ``(x, y)`` of shape ``(n, *batch)``, each rollout in its own sample's grid.
+
+        ``xp``: ``jax.numpy`` (traceable) or ``numpy`` (float64, outside a trace).
+        """
+        _, rows, cols = self.heights.shape
+        flat = xp.reshape(xp.asarray(self.heights), (-1,)).astype(x.dtype)
+        fj = xp.clip((x - self.origin[0]) / self.spacing, 0.0, cols - 1.0)
+        fi = xp.clip((y - self.origin[1]) / self.spacing, 0.0, rows - 1.0)
+        j0 = xp.minimum(xp.floor(fj), cols - 2.0)
+        i0 = xp.minimum(xp.floor(fi), rows - 2.0)
+        tj, ti = fj - j0, fi - i0
+        sample = xp.asarray(self.sample).astype(xp.int32)
+        base = sample * (rows * cols) + i0.astype(xp.int32) * cols + j0.astype(xp.int32)
+
+        def h(offset):
+            if xp is jnp:
+                return jnp.take(flat, base + offset, mode=_IN_RANGE)
+            return flat[base + offset]
+
+        low = h(0) * (1.0 - tj) + h(1) * tj
+        high = h(cols) * (1.0 - tj) + h(cols + 1) * tj
+        return low * (1.0 - ti) + high * ti
+
+
 class TerrainContact:
     """A force hook: contact masses of a network against static terrain balls.
 
@@ -285,6 +334,7 @@ class TerrainContact:
             raise ValueError(f"nearest must be at least max_touching = {self.max_touching}, got {nearest!r}")
         self.nearest = None if nearest is None else int(nearest)
         self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
+        self.relief = None
         # the candidates' coordinates and the cell floors, one float64 row per cell (see _rows)
         coordinate_bytes = 5 * grid.capacity * (grid.n_cells + 1) * 8
         limit = grid.max_bytes
@@ -295,6 +345,34 @@ class TerrainContact:
             )
         self._centers = grid.padded_centers()
         self._ball_radii = grid.padded_radii()
+
+    def varied(self, *, stiffness=None, friction=None, rolling_resistance=None, load=None, relief=None):
+        """A copy with other ground-law coefficients: numbers, or ``(*batch)`` arrays (one per rollout).
+
+        Per-rollout arrays are for use inside the traced rollout (see
+        ``planning.ensemble``); numbers serve the stability check of the worst
+        case. ``load`` (N per contact ball) only enters the stability check;
+        ``relief``: a :class:`Relief` of the ground per rollout.
+        """
+        other = copy.copy(self)
+        for name, value in (
+            ("stiffness", stiffness),
+            ("friction", friction),
+            ("rolling_resistance", rolling_resistance),
+        ):
+            if value is not None:
+                setattr(other, name, float(value) if np.ndim(value) == 0 and not hasattr(value, "aval") else value)
+        if load is not None:
+            other.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
+        if relief is not None:
+            other.relief = relief
+        return other
+
+    def _per_rollout(self, value, like):
+        """A coefficient: a number, or a ``(*batch)`` array broadcasting against ``like`` ``(W, *batch, k)``."""
+        if isinstance(value, float):
+            return value
+        return jnp.reshape(jnp.asarray(value, like.dtype), (1, *jnp.shape(value), 1))
 
     # -- stability ----------------------------------------------------------
     def stability_terms(self, n_masses):
@@ -365,6 +443,12 @@ class TerrainContact:
         capacity = self.grid.capacity
         rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=_IN_RANGE)  # (W, *b, 5, C)
         block, floor = rows[..., :4, :], rows[..., 4, 0]  # (W, *b, 4, C), (W, *b)
+        if self.relief is not None:  # the ground under each contact ball moves by the relief there
+            lift = self.relief.at(xw[0], xw[1])  # (W, *b)
+            block = jnp.concatenate(
+                [block[..., :2, :], block[..., 2:3, :] + lift[..., None, None], block[..., 3:, :]], -2
+            )
+            floor = floor + lift
         over = xw[2] < floor  # below the floor, or in a cut cell
         rw = jnp.asarray(self.radii, x.dtype).reshape((len(idx),) + (1,) * (x.ndim - 1))
         k = capacity if self.nearest is None else min(self.nearest, capacity)
@@ -401,9 +485,10 @@ class TerrainContact:
         d_t = tuple(xw[c][..., None] - block[..., c, :] for c in range(3))
         dv_t = tuple(jnp.broadcast_to(vw[c][..., None], block.shape[:-2] + (k,)) for c in range(3))
         distance = block[..., 3, :] + rw
-        g, _, u = laws._buttress_magnitude(
-            d_t, dv_t, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
-        )
+        stiffness = self._per_rollout(self.stiffness, distance)
+        friction = self._per_rollout(self.friction, distance)
+        rolling = self._per_rollout(self.rolling_resistance, distance)
+        g, _, u = laws._buttress_magnitude(d_t, dv_t, stiffness, self.damping, distance, 1, self.smooth, self.smoothing)
         vt, _, _ = laws._tangential(dv_t, u)
         if self.law == "rolling":
             axle = tuple(axle_arr[c][..., None] for c in range(3))
@@ -412,14 +497,12 @@ class TerrainContact:
             v_lon = laws._sub(vt, v_lat)
             s_lat, t_lat = laws._direction(v_lat)
             s_lon, t_lon = laws._direction(v_lon)
-            lat = laws._scale(g * self.friction * laws._coulomb(s_lat, self.slip_velocity, self.smooth), t_lat)
-            lon = laws._scale(
-                g * self.rolling_resistance * laws._coulomb(s_lon, self.slip_velocity, self.smooth), t_lon
-            )
+            lat = laws._scale(g * friction * laws._coulomb(s_lat, self.slip_velocity, self.smooth), t_lat)
+            lon = laws._scale(g * rolling * laws._coulomb(s_lon, self.slip_velocity, self.smooth), t_lon)
             f = laws._add(lat, lon, laws._scale(-g, u))
         else:
             speed, t = laws._direction(vt)
-            slide = self.friction * g * laws._coulomb(speed, self.slip_velocity, self.smooth)
+            slide = friction * g * laws._coulomb(speed, self.slip_velocity, self.smooth)
             f = laws._add(laws._scale(-g, u), laws._scale(slide, t))
         return f, g
 

@@ -28,6 +28,7 @@ innermost, ``(dim, n_masses, *batch)``, which is what force hooks receive.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from functools import partial
@@ -42,6 +43,7 @@ from mass_net import parallel, stability
 from mass_net._dataclass import pytree_dataclass
 
 __all__ = [
+    "Hooks",
     "State",
     "Trajectory",
     "Verlet",
@@ -206,6 +208,16 @@ class Verlet:
         self.remat_step = remat_step
         self._links = network_lib.LinkKernel(topology, method=accumulate)
 
+    def with_force_hook(self, hook) -> Verlet:
+        """This integrator with another force hook (same time step, stability terms and options).
+
+        For a hook whose coefficients vary per rollout (built inside a traced
+        function); the stability of those coefficients is the caller's to check.
+        """
+        other = copy.copy(self)
+        other.force_hook = hook
+        return other
+
     def remat_for(self, x) -> bool:
         """Whether a gradient recomputes each step's forces, for kernel positions ``x``."""
         if self.remat_step != "auto":
@@ -319,6 +331,31 @@ class Verlet:
         step_now = n + 1
         bad = jnp.where((bad < 0) & ~finite, step_now, bad)
         return x_new, d_new, step_now, bad, flags
+
+
+class Hooks:
+    """Several force hooks as one: forces added, flags or-ed.
+
+    Each hook is called ``hook(x, v, params_k, step)`` and returns a force
+    ``(dim, n, *batch)`` or ``(force, flags)``.
+    """
+
+    def __init__(self, hooks):
+        self.hooks = tuple(hooks)
+
+    def __call__(self, x, v, params_k, step):
+        total, flags = None, None
+        for hook in self.hooks:
+            out = hook(x, v, params_k, step)
+            force, raised = out if isinstance(out, tuple) else (out, None)
+            total = force if total is None else total + force
+            if raised is not None:
+                flags = raised if flags is None else flags | raised
+        return total, flags
+
+    def replace(self, old, new) -> Hooks:
+        """The same hooks with ``old`` (by identity) replaced by ``new``."""
+        return Hooks(new if h is old else h for h in self.hooks)
 
 
 def verlet(topology, dt, **kwargs) -> Verlet:

@@ -181,14 +181,19 @@ def placements_from_args(args, scn):
 # -- evaluate --------------------------------------------------------------------------------------
 
 
-def _fingerprint(scn, placements, record_every):
-    """What a results file's plans depend on. Not the batch size: a plan's bits do not (``Evaluator``)."""
+def _fingerprint(scn, placements, record_every, ensemble=None):
+    """What a results file's plans depend on. Not the batch size: a plan's bits do not (``Evaluator``).
+
+    ``ensemble``: ``(n, seed, min_success_probability)`` of an ensemble run, or ``None``.
+    """
     from planning import scenario as scenario_lib
 
     h = hashlib.sha256()
     h.update(json.dumps(scenario_lib.to_dict(scn), sort_keys=True, default=str).encode())
     h.update(np.ascontiguousarray(placements, np.float64).tobytes())
     h.update(f"{record_every}".encode())
+    if ensemble is not None:
+        h.update(f"ensemble:{ensemble}".encode())
     return h.hexdigest()[:16]
 
 
@@ -207,6 +212,8 @@ def _flat_row(plan):
                 row[f"placement_{i}_x"], row[f"placement_{i}_y"] = x, y
         elif key == "flags":
             row[key] = ";".join(value)
+        elif key == "failures":  # an ensemble's failure counts
+            row[key] = ";".join(f"{kind}={count}" for kind, count in value.items())
         else:
             row[key] = "" if value is None else value
     return row
@@ -219,6 +226,32 @@ def _csv_text(plans):
     writer.writeheader()
     writer.writerows(rows)
     return buf.getvalue()
+
+
+def _ensemble_table(summary, wall_s, sim_s):
+    p = summary["success_probability"]
+    n = summary["n_plans"]
+    lines = [
+        f"plans            {n}, each in {summary['n_samples']} sampled worlds",
+        f"success          {summary['n_success']} of {n} plans with P(success) >= "
+        f"{summary['min_success_probability']:g}",
+        f"P(success)       median {p['median']:.3f}, mean {p['mean']:.3f}, min {p['min']:.3f}, max {p['max']:.3f}",
+        "P(success) histogram "
+        + " ".join(f"[{lo:.1f},{hi:.1f}{']' if hi == 1.0 else ')'}:{c}" for lo, hi, c in _bins(p["histogram"])),
+    ]
+    for reason, count in summary["failures"].items():
+        lines.append(f"failed: {reason:<32s} {count} rollouts")
+    rollouts = n * summary["n_samples"]
+    lines.append(
+        f"wall {wall_s:.1f} s for {rollouts} rollouts x {sim_s:g} s simulated "
+        f"({rollouts / max(wall_s, 1e-9):.1f} rollouts/s)"
+    )
+    return "\n".join(lines)
+
+
+def _bins(histogram):
+    edges = histogram["edges"]
+    return [(edges[i], edges[i + 1], c) for i, c in enumerate(histogram["counts"]) if c]
 
 
 def _summary_table(summary, wall_s, sim_s):
@@ -240,9 +273,30 @@ def _summary_table(summary, wall_s, sim_s):
     return "\n".join(lines)
 
 
+def _ensemble_of(args, world, path):
+    """The :class:`~planning.ensemble.Ensemble` that ``--ensemble`` asks for, or ``None``."""
+    if args.ensemble is None:
+        return None
+    from planning.ensemble import Ensemble
+    from planning.world import WorldError
+
+    if args.ensemble < 1:
+        raise BadInput(f"--ensemble must be at least 1, got {args.ensemble}")
+    if world.scenario.uncertainty is None:
+        raise BadInput(
+            f"{path}: --ensemble needs an [uncertainty] table naming what is uncertain "
+            "(see planning/uncertainty.py or the README), and the scenario has none"
+        )
+    try:
+        return Ensemble.sample(world, args.ensemble, args.ensemble_seed)
+    except WorldError as err:
+        raise BadInput(f"{path}: {err}") from None
+
+
 def cmd_evaluate(args):
     from tqdm import tqdm
 
+    from planning.ensemble import summarize_ensemble
     from planning.evaluate import Evaluator
     from planning.metrics import summarize
 
@@ -255,12 +309,24 @@ def cmd_evaluate(args):
         raise BadInput(f"--batch-size must be at least 1, got {args.batch_size}")
     if args.record_every is not None and not args.record_every > 0:
         raise BadInput(f"--record-every must be positive, got {args.record_every}")
+    if not 0.0 <= args.min_success_probability <= 1.0:
+        raise BadInput(f"--min-success-probability must lie in [0, 1], got {args.min_success_probability}")
+    if args.ensemble is not None and args.trajectories:
+        raise BadInput("--trajectories records nominal rollouts only; drop --ensemble to record them")
     record_every = args.record_every if args.trajectories else None
     if args.trajectories and record_every is None:
         record_every = 0.1
     world = _world(scn, path)
+    ensemble = _ensemble_of(args, world, path)
     n = placements.shape[0]
-    ev = Evaluator(world, batch_size=min(args.batch_size, n), record_every=record_every)
+    worlds = 1 if ensemble is None else ensemble.n
+    ev = Evaluator(
+        world,
+        batch_size=min(args.batch_size, n * worlds),
+        record_every=record_every,
+        ensemble=ensemble,
+        min_success_probability=args.min_success_probability,
+    )
     need = ev.memory_estimate()
     if need > 0.5 * _memory_limit():
         raise BadInput(
@@ -268,7 +334,9 @@ def cmd_evaluate(args):
             f"(half this machine's memory is {0.5 * _memory_limit() / 2**30:.1f} GiB); "
             "lower --batch-size or raise --record-every"
         )
-    fingerprint = _fingerprint(scn, placements, record_every)
+    setting = None if ensemble is None else (ensemble.n, args.ensemble_seed, args.min_success_probability)
+    fingerprint = _fingerprint(scn, placements, record_every, setting)
+    summarize_plans = summarize if ensemble is None else lambda ps: summarize_ensemble(ps, ev.min_success_probability)
     plans = []
     out = Path(args.out) if args.out else None
     if args.resume and out.exists():
@@ -278,7 +346,7 @@ def cmd_evaluate(args):
             raise BadInput(f"{out}: cannot resume from it: {err}") from None
         if previous.get("fingerprint") != fingerprint:
             raise BadInput(
-                f"{out}: was written for another scenario, placements or recording "
+                f"{out}: was written for another scenario, placements, recording or ensemble "
                 f"(fingerprint {previous.get('fingerprint')} != {fingerprint}); remove it or drop --resume"
             )
         plans = previous["plans"]
@@ -293,8 +361,7 @@ def cmd_evaluate(args):
     bar = tqdm(total=n, initial=len(plans), unit="plan", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
 
     def document(done):
-        summary = summarize(plans)
-        return {
+        doc = {
             "scenario": scn.name,
             "scenario_file": str(path),
             "n_plans": n,
@@ -302,9 +369,10 @@ def cmd_evaluate(args):
             "fingerprint": fingerprint,
             "batch_size": ev.batch_size,
             "sim_seconds": ev.simulated_seconds,
-            "summary": summary,
-            "plans": plans,
         }
+        if ensemble is not None:
+            doc["ensemble"] = {"n_samples": ensemble.n, "seed": args.ensemble_seed, "rollouts_per_chunk": ev.lanes}
+        return {**doc, "summary": summarize_plans(plans), "plans": plans}
 
     for lo in range(len(plans), n, ev.batch_size):  # resumable with another --batch-size
         metrics, records = ev.chunk(placements[lo : lo + ev.batch_size])
@@ -318,7 +386,7 @@ def cmd_evaluate(args):
             atomic_write(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
         if out is not None:
             atomic_write(out, json.dumps(_json_clean(document(False)), indent=1))
-        bar.set_postfix(success=f"{summarize(plans)['success_rate']:.2f}")
+        bar.set_postfix(success=f"{summarize_plans(plans)['success_rate']:.2f}")
         bar.update(len(metrics))
     bar.close()
     wall = time.perf_counter() - t0
@@ -342,7 +410,8 @@ def cmd_evaluate(args):
         atomic_write(args.trajectories, buf.getvalue())
         shutil.rmtree(parts)
     print(f"{scn.name}: {path}")
-    print(_summary_table(result["summary"], wall, ev.simulated_seconds))
+    table = _summary_table if ensemble is None else _ensemble_table
+    print(table(result["summary"], wall, ev.simulated_seconds))
     if ev.compile_s is not None:
         print(f"compile {ev.compile_s:.1f} s (included)")
     return EXIT_OK
@@ -466,6 +535,21 @@ def build_parser():
     ev.add_argument("--trajectories", metavar="FILE", help="recorded vehicle positions (.npz)")
     ev.add_argument("--record-every", type=float, metavar="S", help="seconds between recorded frames (default 0.1)")
     ev.add_argument("--resume", action="store_true", help="continue an interrupted run from --out")
+    ev.add_argument(
+        "--ensemble",
+        type=int,
+        metavar="N",
+        help="run every plan in N worlds sampled from the scenario's [uncertainty] table; "
+        "--batch-size then counts rollouts (plans x N)",
+    )
+    ev.add_argument("--ensemble-seed", type=int, default=0, metavar="S", help="seed of the sampled worlds (default 0)")
+    ev.add_argument(
+        "--min-success-probability",
+        type=float,
+        default=0.9,
+        metavar="P",
+        help="with --ensemble, a plan succeeds when it passes in at least this share of the worlds (default 0.9)",
+    )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
     ck = sub.add_parser("check", help="validate a scenario and describe its world")

@@ -25,6 +25,7 @@ from jax import lax
 from mass_net import network as network_lib
 from mass_net import parallel
 from mass_net.integrate import _kernel_params, _to_kernel
+from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
 from planning.metrics import Monitor, _mean_rows
 
@@ -46,11 +47,11 @@ class PlanRecords:
         self.masses = np.asarray(masses)
 
 
-def _pull_external(world, placements_k, weights, x, v):
-    """External force ``(dim, n, *batch)`` of the active targets on the vehicle's pull masses (N)."""
+def _pull_external(world, law, placements_k, weights, x, v):
+    """External force ``(dim, n, *batch)`` of the active targets (``law``) on the vehicle's pull masses (N)."""
     ref = _mean_rows(x, world.vehicle.reference)
     vref = _mean_rows(v, world.vehicle.reference)
-    fx, fy = targets_lib.pull_force(world.targets, placements_k, weights, ref[:2], vref[:2])
+    fx, fy = targets_lib.pull_force(law, placements_k, weights, ref[:2], vref[:2])
     return _spread_pull(world, fx, fy, x)
 
 
@@ -63,7 +64,18 @@ def _spread_pull(world, fx, fy, x):
     return network_lib.row_scatter(pull, x.shape[1])(per_mass)
 
 
-def rollout_plans(world, start, placements, *, n_samples, record_every=None, checkpoint=False):
+def rollout_plans(
+    world,
+    start,
+    placements,
+    *,
+    n_samples,
+    record_every=None,
+    checkpoint=False,
+    variation=None,
+    heights=None,
+    relief_grid=None,
+):
     """Run a batch of plans (traceable; jit it with the static arguments).
 
     Args:
@@ -73,23 +85,30 @@ def rollout_plans(world, start, placements, *, n_samples, record_every=None, che
       n_samples: samples of ``sim.sample_steps`` steps each (static).
       record_every: record the vehicle's positions every this many samples (static), or ``None``.
       checkpoint: rematerialise each sample's steps in a gradient (memory like the number of samples).
+      variation: per-rollout coefficients of sampled worlds, ``{name: (batch,)}``
+        (:meth:`planning.ensemble.Ensemble.per_rollout`), or ``None``: the nominal world.
+      heights, relief_grid: the ensemble's reliefs and their ``(x0, y0, spacing)`` (static), or ``None``.
 
     Returns:
       ``(carry, acc, records)``: the final integrator carry ``(x, d, step,
       first_bad_step, flags)`` in the kernel layout (``Verlet.kernel_step``), the metric accumulators,
       and ``(n_records, dim, n_vehicle, batch)`` positions or ``None``.
     """
-    integ = world.integ
+    integ, law = world.integ, world.targets
     mon = Monitor(world)
     steps = world.scenario.sim.sample_steps
     x = _to_kernel(start)
     carry = integ.kernel_init(x)
     pk = _kernel_params(world.net.params, None, x.ndim - 2)
+    if variation is not None:
+        integ, law, mass_scale = ensemble_lib.vary(world, variation, heights, relief_grid)
+        if mass_scale is not None:
+            pk = pk.replace(mass=pk.mass * mass_scale.astype(pk.mass.dtype))
     placements_k = jnp.moveaxis(placements, 0, -1)  # (S, 2, *batch)
     acc = mon.init(x)
 
     def one_step(c, weights):
-        ext = _pull_external(world, placements_k, weights, c[0], integ.kernel_velocity(c))
+        ext = _pull_external(world, law, placements_k, weights, c[0], integ.kernel_velocity(c))
         return integ.kernel_step(c, pk, ext)
 
     def sample(state, _):
@@ -118,37 +137,63 @@ def rollout_plans(world, start, placements, *, n_samples, record_every=None, che
     return carry, acc, recs
 
 
-@partial(jax.jit, static_argnames=("world", "n_samples", "record_every"))
-def _run(world, start, placements, n_samples, record_every):
-    def block(start, placements):
-        carry, acc, recs = rollout_plans(world, start, placements, n_samples=n_samples, record_every=record_every)
+@partial(jax.jit, static_argnames=("world", "n_samples", "record_every", "relief_grid"))
+def _run(world, start, placements, variation, heights, n_samples, record_every, relief_grid):
+    def block(start, placements, variation, heights):
+        carry, acc, recs = rollout_plans(
+            world,
+            start,
+            placements,
+            n_samples=n_samples,
+            record_every=record_every,
+            variation=variation,
+            heights=heights,
+            relief_grid=relief_grid,
+        )
         x, _, _, bad, flags = carry
         return x, bad, flags, acc, recs
 
     # one block of plans per device (mass_net.parallel.over_batch); results keep the kernel layout
     acc_axes = Monitor(world).batch_axes(_to_kernel(start[:1]))
     out_axes = (-1, 0, 0, acc_axes, -1)
-    return parallel.over_batch(block, in_axes=0, out_axes=out_axes)(start, placements)
+    run = parallel.over_batch(block, in_axes=(0, 0, 0, None), out_axes=out_axes)
+    return run(start, placements, variation, heights)
 
 
 class Evaluator:
-    """Evaluate batches of placements of one world.
+    """Evaluate batches of placements of one world, or of an ensemble of sampled worlds.
 
     A plan's metrics are bitwise the same whatever the chunk it ran in, its
     position there and the number of devices: the compiled program runs
-    ``lanes`` rollouts, ``batch_size`` rounded up to a whole number of
+    ``lanes`` rollouts, the chunk's rounded up to a whole number of
     :data:`mass_net.parallel.LANES` per device, the rest padding.
+
+    With an ``ensemble`` (:class:`~planning.ensemble.Ensemble`) every plan
+    runs in each of its ``n`` sampled worlds, all in one batch (rollout
+    ``p n + k`` is plan ``p`` in sample ``k``), and its metrics are the
+    verdict over them (:func:`~planning.ensemble.aggregate`); ``success`` is
+    then ``success_probability >= min_success_probability``.
 
     Args:
       world: the :class:`~planning.world.World` (exact laws for evaluation).
-      batch_size: plans per chunk (at least 1).
-      record_every: seconds between recorded frames of the vehicle (``None``: no records).
+      batch_size: rollouts per chunk (at least 1); with an ensemble, a chunk
+        holds ``max(1, batch_size // n)`` plans.
+      record_every: seconds between recorded frames of the vehicle (``None``: no records; not with an ensemble).
+      ensemble: an :class:`~planning.ensemble.Ensemble` of ``world``, or ``None``.
+      min_success_probability: with an ensemble, the probability a plan needs to count as a success.
     """
 
-    def __init__(self, world, *, batch_size=256, record_every=None):
+    def __init__(self, world, *, batch_size=256, record_every=None, ensemble=None, min_success_probability=0.9):
         self.world = world
-        self.batch_size = max(1, int(batch_size))
-        self.lanes = parallel.padded_batch(self.batch_size)
+        self.ensemble = ensemble
+        self.n_worlds = 1 if ensemble is None else ensemble.n
+        if ensemble is not None and record_every is not None:
+            raise ValueError("records of an ensemble's rollouts are not kept; evaluate without an ensemble to record")
+        if not 0.0 <= min_success_probability <= 1.0:
+            raise ValueError(f"min_success_probability must lie in [0, 1], got {min_success_probability!r}")
+        self.min_success_probability = float(min_success_probability)
+        self.batch_size = max(1, int(batch_size) // self.n_worlds)  # plans per chunk
+        self.lanes = parallel.padded_batch(self.batch_size * self.n_worlds)
         sim = world.scenario.sim
         self.n_samples = max(1, sim.steps // sim.sample_steps)
         self.sample_dt = sim.sample_steps * sim.dt
@@ -165,14 +210,39 @@ class Evaluator:
         return self.n_samples * self.sample_dt
 
     def memory_estimate(self) -> int:
-        """Bytes a chunk holds beyond the compiled program: state, accumulators, records."""
+        """Bytes a chunk holds beyond the compiled program: state, accumulators, records, the ensemble."""
         w = self.world
         item = np.dtype(w.dtype).itemsize
         state = 4 * w.net.n_masses * w.dim * item
         records = 0
         if self.record_every:
             records = (self.n_samples // self.record_every) * len(w.vehicle.masses) * w.dim * item
-        return self.lanes * (state + records + 64 * item)
+        extra = 0 if self.ensemble is None else self.ensemble.memory_bytes()
+        return self.lanes * (state + records + 64 * item) + extra
+
+    def _inputs(self, placements):
+        """The chunk's rollouts: starts, placements, per-rollout coefficients, reliefs (padded to ``lanes``)."""
+        n, lanes = self.n_worlds, self.lanes
+        rollouts = np.repeat(placements, n, axis=0)  # plan p, sample k at p n + k
+        pad = lanes - rollouts.shape[0]
+        rollouts = np.concatenate([rollouts, np.repeat(rollouts[-1:], pad, axis=0)])
+        dtype = self.world.dtype
+        variation = heights = None
+        if self.ensemble is None:
+            start = np.broadcast_to(self.world.start, (lanes, *self.world.start.shape))
+        else:
+            sample = np.concatenate([np.tile(np.arange(n), placements.shape[0]), np.zeros(pad, np.int64)])
+            start = self.ensemble.starts[sample]
+            variation = {
+                k: jnp.asarray(v, jnp.int32 if k == "sample" else dtype)
+                for k, v in self.ensemble.per_rollout(sample).items()
+            }
+            variation = parallel.shard_batch(variation, lanes)
+            if self.ensemble.samples.heights is not None:
+                heights = jnp.asarray(self.ensemble.samples.heights, dtype)
+        start = parallel.shard_batch(jnp.asarray(start, dtype), lanes)
+        pl = parallel.shard_batch(jnp.asarray(rollouts, dtype), lanes)
+        return start, pl, variation, heights
 
     def chunk(self, placements):
         """Metrics (list of dicts) and records of up to ``batch_size`` placements ``(k, n_subgoals, 2)``."""
@@ -180,17 +250,19 @@ class Evaluator:
         k = placements.shape[0]
         if not 0 < k <= self.batch_size:
             raise ValueError(f"a chunk holds 1 to {self.batch_size} placements, got {k}")
-        padded = np.concatenate([placements, np.repeat(placements[-1:], self.lanes - k, axis=0)])
-        dtype = self.world.dtype
-        start = np.broadcast_to(self.world.start, (self.lanes, *self.world.start.shape))
-        start = parallel.shard_batch(jnp.asarray(start, dtype), self.lanes)
-        pl = parallel.shard_batch(jnp.asarray(padded, dtype), self.lanes)
+        args = self._inputs(placements)
         if self._compiled is None:
             t0 = time.perf_counter()
-            self._compiled = _run.lower(self.world, start, pl, self.n_samples, self.record_every).compile()
+            grid = None if self.ensemble is None else self.ensemble.relief_grid
+            self._compiled = _run.lower(self.world, *args, self.n_samples, self.record_every, grid).compile()
             self.compile_s = time.perf_counter() - t0
-        x, bad, flags, acc, recs = jax.block_until_ready(self._compiled(start, pl))
-        metrics = self.monitor.finalize(acc, x, bad, flags, self.world.dt)[:k]
+        x, bad, flags, acc, recs = jax.block_until_ready(self._compiled(*args))
+        metrics = self.monitor.finalize(acc, x, bad, flags, self.world.dt)[: k * self.n_worlds]
+        if self.ensemble is not None:
+            n = self.n_worlds
+            metrics = [ensemble_lib.aggregate(metrics[p * n : (p + 1) * n]) for p in range(k)]
+            for m in metrics:
+                m["success"] = m["success_probability"] >= self.min_success_probability
         for m, p in zip(metrics, placements):
             m["placement"] = p.tolist()
         records = None

@@ -44,7 +44,7 @@ from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN, describe
 from planning import targets as targets_lib
 from planning.obstacles import polyline_distance
 
-__all__ = ["METRICS", "Monitor", "monitor_trajectory", "summarize"]
+__all__ = ["METRICS", "Monitor", "failure_kind", "monitor_trajectory", "summarize"]
 
 METRICS = (
     "success",
@@ -297,6 +297,11 @@ def monitor_trajectory(world, positions, velocities=None):
     return mon.finalize(acc, xs[-1], -np.ones(batch, np.int32), np.zeros(batch, np.int32), world.dt)
 
 
+def failure_kind(failure: str) -> str:
+    """A failure's kind without its numbers: ``"left the channel"`` of ``"left the channel by 3.960 m"``."""
+    return failure.split(" (")[0].split(":")[0].split(" at ")[0].split(" by ")[0]
+
+
 def summarize(plans):
     """Summary of a list of plan metrics: rates, medians, counts."""
     n = len(plans)
@@ -307,7 +312,7 @@ def summarize(plans):
     reasons = {}
     for p in plans:
         if not p["success"]:
-            key = p["failure"].split(" (")[0].split(":")[0].split(" at ")[0].split(" by ")[0]
+            key = failure_kind(p["failure"])
             reasons[key] = reasons.get(key, 0) + 1
     return {
         "n_plans": n,

@@ -155,6 +155,12 @@ Top level (required unless a default is given):
 * ``w_progress = 1.0``, ``w_channel = 10.0``, ``w_obstacle = 10.0``,
   ``w_tilt = 0.1``, ``w_time = 0.1``, ``w_effort = 0.0``: non-negative
   weights of the cost terms.
+
+``[uncertainty]`` (optional): distributions of what is only roughly known
+(ground friction, rolling resistance and stiffness, the vehicle's mass, its
+start pose, the targets' stiffness, a random relief), for evaluation and
+tuning over sampled worlds (``physplan evaluate --ensemble N``); every key
+is documented in :mod:`planning.uncertainty`.
 """
 
 from __future__ import annotations
@@ -173,6 +179,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import tomli_w
+
+from planning import uncertainty as uncertainty_lib
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -408,6 +416,7 @@ class Scenario:
     targets: Targets
     tune: Tune
     path: Path | None = None
+    uncertainty: uncertainty_lib.Uncertainty | None = None
 
     @property
     def placements(self) -> np.ndarray:
@@ -614,7 +623,20 @@ class _Key(NamedTuple):
 _POSITIVE = _Number(gt=0)
 _NON_NEGATIVE = _Number(ge=0)
 
-_TOP = ("schema", "name", "dim", "sim", "vehicle", "terrain", "channel", "obstacles", "subgoals", "targets", "tune")
+_TOP = (
+    "schema",
+    "name",
+    "dim",
+    "sim",
+    "vehicle",
+    "terrain",
+    "channel",
+    "obstacles",
+    "subgoals",
+    "targets",
+    "tune",
+    "uncertainty",
+)
 _TOP_SCALARS = (
     _Key("schema", _Integer(expected=f"an integer, the format version ({SCHEMA_VERSION})")),
     _Key("name", _String()),
@@ -998,6 +1020,12 @@ def from_dict(raw: dict, *, path=None) -> Scenario:
 
     tune, _ = _read_table(problems, "tune", raw.get("tune", {}), _TUNE)
 
+    uncertainty = None
+    if "uncertainty" in raw and dim in (2, 3):
+        uncertainty, found = uncertainty_lib.read(raw["uncertainty"], dim=dim)
+        for key, message in found:
+            problems.add(key, message)
+
     if problems:
         raise ScenarioError(file, problems)
     return Scenario(
@@ -1013,6 +1041,7 @@ def from_dict(raw: dict, *, path=None) -> Scenario:
         targets=Targets(**targets),
         tune=Tune(**tune),
         path=file,
+        uncertainty=uncertainty,
     )
 
 
@@ -1122,6 +1151,8 @@ def to_dict(scenario: Scenario, *, relative_to=None) -> dict:
     out["subgoals"] = _plain(scenario.subgoals)
     out["targets"] = _plain(scenario.targets)
     out["tune"] = _plain(scenario.tune)
+    if scenario.uncertainty is not None:
+        out["uncertainty"] = uncertainty_lib.to_dict(scenario.uncertainty)
     return out
 
 

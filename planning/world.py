@@ -38,23 +38,6 @@ class WorldError(ValueError):
         self.message = message
 
 
-class _Hooks:
-    """Sum of several force hooks (forces added, flags or-ed)."""
-
-    def __init__(self, hooks):
-        self.hooks = tuple(hooks)
-
-    def __call__(self, x, v, params_k, step):
-        total, flags = None, None
-        for hook in self.hooks:
-            out = hook(x, v, params_k, step)
-            force, raised = out if isinstance(out, tuple) else (out, None)
-            total = force if total is None else total + force
-            if raised is not None:
-                flags = raised if flags is None else flags | raised
-        return total, flags
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class World:
     """Everything a batch of plans of one scenario shares.
@@ -294,7 +277,7 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         switching_width=t.switching_width,
     )
     gravity = (0.0, 0.0, -GRAVITY) if dim == 3 else None
-    kwargs = dict(gravity=gravity, force_hook=_Hooks(hooks), extra_stiffness=k_extra, extra_damping=z_extra)
+    kwargs = dict(gravity=gravity, force_hook=integrate.Hooks(hooks), extra_stiffness=k_extra, extra_damping=z_extra)
     integ = integrate.verlet(net.topology, scenario.sim.dt, drag=scenario.sim.drag, **kwargs)
     try:
         report = integ.check(net.params)
