@@ -456,6 +456,13 @@ def cmd_tune(args):
         raise BadInput(f"--starts must be at least 1, got {args.starts}")
     if args.iters is not None and args.iters < 1:
         raise BadInput(f"--iters must be at least 1, got {args.iters}")
+    if args.ensemble is not None:
+        if args.ensemble < 1:
+            raise BadInput(f"--ensemble must be at least 1, got {args.ensemble}")
+        if scn.uncertainty is None:
+            raise BadInput(f"{path}: --ensemble needs an [uncertainty] table naming what is uncertain, and it has none")
+    if not 0.0 <= args.min_success_probability <= 1.0:
+        raise BadInput(f"--min-success-probability must lie in [0, 1], got {args.min_success_probability}")
     initial = None
     if args.initial:
         initial = load_placements(args.initial, scn.placements.shape[0])[0]
@@ -463,7 +470,10 @@ def cmd_tune(args):
     bar = tqdm(total=iters, unit="iter", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
 
     def progress(entry):
-        bar.set_postfix(best_loss=f"{entry['best_loss']:.4g}", success=f"{entry['success_rate']:.2f}")
+        best = entry["best_success_probability"]
+        shown = f"P={best:.2f}" if args.ensemble else ("yes" if best >= 1.0 else "no")
+        iterate = f"{entry['success_rate']:.2f}"
+        bar.set_postfix(best_loss=f"{entry['best_loss']:.4g}", best_success=shown, iterate=iterate)
         bar.update(1)
 
     _enable_precision(scn)
@@ -477,6 +487,9 @@ def cmd_tune(args):
             initial=initial,
             progress=progress,
             stop_on_success=args.until_success,
+            ensemble=args.ensemble,
+            ensemble_seed=args.ensemble_seed,
+            min_success_probability=args.min_success_probability,
         )
     except ValueError as err:
         raise BadInput(f"{path}: {err}") from None
@@ -565,7 +578,27 @@ def build_parser():
     tn.add_argument("--out", metavar="FILE", help="the scenario with the tuned targets.placements (TOML)")
     tn.add_argument("--report", metavar="FILE", help="JSON report: budget, best placement and metrics, history")
     tn.add_argument("--plot", metavar="FILE", help="convergence plot (PNG): loss and success rate against rollouts")
-    tn.add_argument("--until-success", action="store_true", help="stop at the first passing iterate")
+    tn.add_argument(
+        "--until-success",
+        action="store_true",
+        help="stop at the first iterate the exact laws judge a success (with --ensemble: whose success "
+        "probability reaches --min-success-probability) instead of running every iteration",
+    )
+    tn.add_argument(
+        "--ensemble",
+        type=int,
+        metavar="N",
+        help="robust tuning: the mean objective over N worlds sampled from the scenario's [uncertainty] table, "
+        "iterates judged by their success probability",
+    )
+    tn.add_argument("--ensemble-seed", type=int, default=0, metavar="S", help="seed of the sampled worlds (default 0)")
+    tn.add_argument(
+        "--min-success-probability",
+        type=float,
+        default=0.9,
+        metavar="P",
+        help="with --ensemble, the success probability an iterate needs to succeed (default 0.9)",
+    )
     tn.add_argument("--quiet", action="store_true", help="no progress bar")
     tn.set_defaults(func=cmd_tune)
     rd = sub.add_parser("render", help="draw the world and its rollouts (PNG, GIF or MP4)")

@@ -32,6 +32,7 @@ import copy
 import math
 from collections import Counter
 
+import jax.numpy as jnp
 import numpy as np
 
 from mass_net import contacts, integrate, stability
@@ -140,6 +141,19 @@ class Ensemble:
             if v is not None:
                 out[name] = v[sample]
         return out
+
+    def rollout_inputs(self, sample, dtype):
+        """``(starts (B, n_masses, dim), coefficients {name: (B,)}, reliefs or None)`` of rollouts running ``sample``.
+
+        JAX arrays in ``dtype`` (the sample index int32), ready for
+        :func:`planning.evaluate.rollout_plans`.
+        """
+        sample = np.asarray(sample, np.int64)
+        start = jnp.asarray(self.starts[sample], dtype)
+        rows = self.per_rollout(sample)
+        coefficients = {k: jnp.asarray(v, jnp.int32 if k == "sample" else dtype) for k, v in rows.items()}
+        heights = None if self.samples.heights is None else jnp.asarray(self.samples.heights, dtype)
+        return start, coefficients, heights
 
     @property
     def relief_grid(self):

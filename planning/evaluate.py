@@ -232,14 +232,8 @@ class Evaluator:
             start = np.broadcast_to(self.world.start, (lanes, *self.world.start.shape))
         else:
             sample = np.concatenate([np.tile(np.arange(n), placements.shape[0]), np.zeros(pad, np.int64)])
-            start = self.ensemble.starts[sample]
-            variation = {
-                k: jnp.asarray(v, jnp.int32 if k == "sample" else dtype)
-                for k, v in self.ensemble.per_rollout(sample).items()
-            }
+            start, variation, heights = self.ensemble.rollout_inputs(sample, dtype)
             variation = parallel.shard_batch(variation, lanes)
-            if self.ensemble.samples.heights is not None:
-                heights = jnp.asarray(self.ensemble.samples.heights, dtype)
         start = parallel.shard_batch(jnp.asarray(start, dtype), lanes)
         pl = parallel.shard_batch(jnp.asarray(rollouts, dtype), lanes)
         return start, pl, variation, heights

@@ -20,6 +20,15 @@ steps so a gradient's memory grows with the number of samples, not steps.
 Every iterate is also judged with the exact laws (:class:`~planning.evaluate.Evaluator`):
 success is what the exact laws say.
 
+Robust tuning (``ensemble=N``): the objective is the mean of ``J`` over ``N``
+worlds sampled from the scenario's ``[uncertainty]`` table
+(:mod:`planning.ensemble`), the same ``N`` worlds throughout the run (common
+random numbers), and every iterate is judged by its success probability over
+them (exact laws); an iterate succeeds when that probability reaches
+``min_success_probability``, and the best iterate is the one of highest
+probability (then lowest loss). A rollout in the budget is one plan in one
+sampled world.
+
 Methods, with the same budget accounting (one rollout = one plan simulated
 once, smooth or exact; a gradient counts as one smooth rollout):
 
@@ -45,6 +54,7 @@ import optax
 
 from mass_net import parallel
 from planning import targets as targets_lib
+from planning.ensemble import Ensemble
 from planning.evaluate import Evaluator, rollout_plans
 from planning.metrics import _mean_rows
 from planning.world import build_world
@@ -84,13 +94,31 @@ class Objective:
       scenario: the :class:`~planning.scenario.Scenario` (its ``[tune]`` weights).
       batch: placements per call (static).
       checkpoint: rematerialise each sample of steps in the gradient.
+      ensemble: ``None`` (the nominal world) or the number of worlds sampled from the
+        scenario's ``[uncertainty]`` table; the loss of a placement is then its mean over them.
+      ensemble_seed: the seed of those worlds.
+      min_success_probability: with an ensemble, the probability an iterate needs to succeed.
     """
 
-    def __init__(self, scenario, batch, *, checkpoint=True):
+    def __init__(
+        self, scenario, batch, *, checkpoint=True, ensemble=None, ensemble_seed=0, min_success_probability=0.9
+    ):
         self.scenario = scenario
         self.batch = int(batch)
         self.world = build_world(scenario, smooth=True)
-        self.exact = Evaluator(build_world(scenario), batch_size=self.batch)
+        exact_world = build_world(scenario)
+        self.ensemble = self.exact_ensemble = None
+        self.n_worlds = 1
+        if ensemble is not None:
+            self.ensemble = Ensemble.sample(self.world, ensemble, ensemble_seed)
+            self.exact_ensemble = Ensemble.sample(exact_world, ensemble, ensemble_seed)
+            self.n_worlds = self.ensemble.n
+        self.exact = Evaluator(
+            exact_world,
+            batch_size=self.batch * self.n_worlds,
+            ensemble=self.exact_ensemble,
+            min_success_probability=min_success_probability,
+        )
         sim = scenario.sim
         self.n_samples = max(1, sim.steps // sim.sample_steps)
         self.checkpoint = bool(checkpoint)
@@ -114,14 +142,34 @@ class Objective:
 
     # -- traceable ------------------------------------------------------------------------------
     def losses(self, placements):
-        """Loss per plan ``(batch,)`` of placements ``(batch, n_subgoals, 2)``, one block of plans per device."""
-        return parallel.over_batch(self._block_losses)(placements)
+        """Loss per plan ``(batch,)`` of placements ``(batch, n_subgoals, 2)``, one block of rollouts per device.
 
-    def _block_losses(self, placements):
+        With an ensemble, each plan's mean loss over the sampled worlds.
+        """
+        if self.ensemble is None:
+            return parallel.over_batch(self._block_losses)(placements)
+        n = self.n_worlds
+        rollouts = jnp.repeat(placements, n, axis=0)  # plan p in sample k at p n + k
+        inputs = self.ensemble.rollout_inputs(np.tile(np.arange(n), placements.shape[0]), self.world.dtype)
+        per_rollout = parallel.over_batch(self._block_losses, in_axes=(0, 0, 0, None))(rollouts, *inputs)
+        return jnp.mean(jnp.reshape(per_rollout, (placements.shape[0], n)), axis=1)
+
+    def _block_losses(self, placements, start=None, variation=None, heights=None):
         world = self.world
         dtype = world.dtype
-        start = jnp.broadcast_to(jnp.asarray(world.start, dtype), (placements.shape[0], *world.start.shape))
-        carry, acc, _ = rollout_plans(world, start, placements, n_samples=self.n_samples, checkpoint=self.checkpoint)
+        if start is None:
+            start = jnp.broadcast_to(jnp.asarray(world.start, dtype), (placements.shape[0], *world.start.shape))
+        grid = None if self.ensemble is None else self.ensemble.relief_grid
+        carry, acc, _ = rollout_plans(
+            world,
+            start,
+            placements,
+            n_samples=self.n_samples,
+            checkpoint=self.checkpoint,
+            variation=variation,
+            heights=heights,
+            relief_grid=grid,
+        )
         q = acc["q"]
         weights = targets_lib.mixture(q)
         ref = _mean_rows(carry[0], world.vehicle.reference)
@@ -188,28 +236,29 @@ class _Tracker:
         self.stop_on_success = bool(stop_on_success)
         self.done = False
         self.rollouts = 0
-        self.best = None  # (not success, loss, placement, metrics)
+        self.best = None  # (not success, -success probability, loss, placement, metrics)
         self.history = []
         self.first_success = None
         self.t0 = time.perf_counter()
         self.progress = progress
 
     def judge(self, placements):
-        """Exact-law metrics of ``placements``, counted in the budget."""
-        self.rollouts += len(placements)
+        """Exact-law metrics of ``placements``, counted in the budget (one rollout per plan and sampled world)."""
+        self.rollouts += len(placements) * self.objective.n_worlds
         return self.objective.judge(placements)
 
     def record(self, it, placements, losses, extra_rollouts, metrics=None):
         """Book an iterate: its losses (``nan`` where not computed) and its exact-law metrics (judged if not given)."""
         if metrics is None:
             metrics = self.judge(placements)
-        self.rollouts += extra_rollouts
+        self.rollouts += extra_rollouts * self.objective.n_worlds
         ok = np.array([m["success"] for m in metrics])
+        chance = np.array([m.get("success_probability", float(m["success"])) for m in metrics])
         finite = np.where(np.isfinite(losses), losses, np.inf)
         for k in range(len(placements)):
-            key = (not ok[k], float(finite[k]))
-            if self.best is None or key < self.best[:2]:
-                self.best = (key[0], key[1], np.array(placements[k]), metrics[k])
+            key = (not ok[k], -float(chance[k]), float(finite[k]))  # a success, then the likeliest, then the loss
+            if self.best is None or key < self.best[:3]:
+                self.best = (*key, np.array(placements[k]), metrics[k])
         if ok.any() and self.first_success is None:
             self.first_success = (self.rollouts, time.perf_counter() - self.t0)
         self.done = self.stop_on_success and self.first_success is not None
@@ -218,8 +267,9 @@ class _Tracker:
             "loss": float(np.min(finite)) if np.isfinite(finite).any() else None,
             "mean_loss": float(np.mean(finite[np.isfinite(finite)])) if np.isfinite(finite).any() else None,
             "success_rate": float(ok.mean()),
+            "best_success_probability": -self.best[1],
             "rollouts": self.rollouts,
-            "best_loss": self.best[1],
+            "best_loss": self.best[2],
         }
         self.history.append(entry)
         if self.progress is not None:
@@ -281,7 +331,18 @@ def _cem(objective, tracker, mean, std, iters, rng, elite_fraction=0.2, first_it
 
 
 def tune(
-    scenario, *, method=None, starts=None, iters=None, seed=None, initial=None, progress=None, stop_on_success=False
+    scenario,
+    *,
+    method=None,
+    starts=None,
+    iters=None,
+    seed=None,
+    initial=None,
+    progress=None,
+    stop_on_success=False,
+    ensemble=None,
+    ensemble_seed=0,
+    min_success_probability=0.9,
 ) -> TuneResult:
     """Tune the target placements of ``scenario``.
 
@@ -293,7 +354,11 @@ def tune(
       seed: of the starting spread and of the sampling methods.
       initial: ``(n_subgoals, 2)`` where to start (default: the scenario's placements).
       progress: ``progress(entry)`` after every iteration (``entry``: a history dict).
-      stop_on_success: stop at the first iterate that the exact laws judge a success.
+      stop_on_success: stop at the first iterate that the exact laws judge a success (with an
+        ensemble: whose success probability reaches ``min_success_probability``).
+      ensemble: tune over this many worlds sampled from the ``[uncertainty]`` table (robust tuning), or ``None``.
+      ensemble_seed: the seed of those worlds (the same worlds for the whole run).
+      min_success_probability: with an ensemble, the probability an iterate needs to count as a success.
     """
     cfg = scenario.tune
     method = method or cfg.method
@@ -305,7 +370,8 @@ def tune(
     if starts < 1 or iters < 1:
         raise ValueError(f"starts and iters must be positive, got {starts} and {iters}")
     rng = np.random.default_rng(seed)
-    objective = Objective(scenario, starts)
+    robust = dict(ensemble=ensemble, ensemble_seed=ensemble_seed, min_success_probability=min_success_probability)
+    objective = Objective(scenario, starts, **robust)
     tracker = _Tracker(objective, progress, stop_on_success)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     rejected = 0
@@ -329,7 +395,7 @@ def tune(
         n_cem = max(1, iters // 3)
         mean, std, elites = _cem(objective, tracker, base.copy(), np.full(base.shape, cfg.spread), n_cem, rng)
         seeds = np.concatenate([elites, mean[None] + std[None] * rng.standard_normal((starts, *base.shape))])[:starts]
-        seeds[0] = tracker.best[2]
+        seeds[0] = tracker.best[3]
         if iters - n_cem > 0 and not tracker.done:
             _, rejected = _adam(objective, tracker, seeds, iters - n_cem, cfg.learning_rate, cfg.clip, first_iter=n_cem)
     wall = time.perf_counter() - tracker.t0
@@ -343,8 +409,8 @@ def tune(
         wall_s=wall,
         compile_s=objective.compile_s + (objective.exact.compile_s or 0.0),
         success=not best[0],
-        best_placement=best[2].tolist(),
-        best_metrics=best[3],
+        best_placement=best[3].tolist(),
+        best_metrics=best[4],
         history=tracker.history,
         rejected=rejected,
         first_success_rollouts=None if first is None else first[0],

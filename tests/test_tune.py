@@ -139,3 +139,32 @@ def test_tune_gets_the_rover_past_the_rock():
     assert res.success
     m = _judged(scn, res.best_placement)
     assert m["success"] and m["min_obstacle_clearance"] > 0
+
+
+def test_robust_tuning_beats_nominal_tuning_on_fresh_worlds():
+    """Tuned over 8 sampled worlds, a placement passes more of 256 fresh ones than one tuned on the nominal world.
+
+    Both tunings start from the subgoals (the train jams there), with the same
+    method, budget of iterations and seed; the comparison is paired: both
+    placements run in the same 256 fresh worlds (another ensemble seed).
+    """
+    from planning.ensemble import Ensemble
+    from planning.evaluate import Evaluator
+    from planning.world import build_world
+
+    raw = scenario.read_toml(EXAMPLES / "corridor_train.toml")
+    raw["sim"]["duration"] = 16.0  # the passing placements reach the goal in about 13 s
+    del raw["targets"]["placements"]
+    scn = scenario.from_dict(raw, path=EXAMPLES / "corridor_train.toml")
+    nominal = tune(scn, method="cem", starts=8, iters=4, seed=1)
+    robust = tune(scn, method="cem", starts=8, iters=4, seed=1, ensemble=8, ensemble_seed=11)
+    assert robust.rollouts == 4 * (8 * 8 + 8 * 8)  # per iterate: 8 placements x 8 worlds, objective and judge
+    assert 0.0 <= robust.best_metrics["success_probability"] <= 1.0
+    world = build_world(scn)
+    fresh = Ensemble.sample(world, 256, seed=12345)
+    both, _ = Evaluator(world, batch_size=512, ensemble=fresh).chunk(
+        np.array([nominal.best_placement, robust.best_placement])
+    )
+    p_nominal, p_robust = (m["success_probability"] for m in both)
+    print(f"fresh worlds: nominal {p_nominal:.3f}, robust {p_robust:.3f}")
+    assert p_robust >= p_nominal + 0.1
