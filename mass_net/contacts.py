@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mass_net import integrate, laws
+from mass_net import integrate, laws, memory
 from mass_net import network as network_lib
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
 
@@ -29,6 +29,11 @@ __all__ = ["NEAREST", "ContactGrid", "TerrainContact", "terrain_contact"]
 
 _FAR = 1.0e6  # position of the padding ball (m): never within reach
 _IN_RANGE = "clip"  # gather mode for indices valid by construction (no out-of-range mask)
+# Peak host bytes per (cell, ball) candidate pair while a grid is built: its cell, ball and distance, their
+# concatenation, the floor pruning's temporaries and the sort (rover6 wheels on 1e4 to 4e5 terrain balls,
+# 114 pairs a ball: 112 measured with tracemalloc), with the table's share (4 bytes, capacity over mean count).
+_GRID_PAIR_BYTES = 126
+_GRID_CELL_BYTES = 17  # per cell: its floor (8), overflow flag (1), and the table's padding row share
 
 
 class ContactGrid:
@@ -40,7 +45,11 @@ class ContactGrid:
       reach: largest contact-ball radius that will query the grid (m).
       cell_size: cell side (m); default: the median ball spacing.
       capacity: candidates per cell; default: the largest count any cell needs.
-      max_bytes: refuse grids whose tables would exceed this many bytes.
+      memory_budget: a :class:`mass_net.memory.Budget`, bytes, or ``None``
+        (half this machine's memory): a grid whose construction would not fit
+        is refused (:class:`~mass_net.memory.OverBudget`) before it is
+        allocated; :class:`TerrainContact` checks its coordinate tables
+        against it too.
       floor_radius, max_penetration: when given (m), prune the candidates that
         no contact ball of radius ``>= floor_radius`` can touch unless it sinks
         more than ``max_penetration`` into a terrain ball; a contact ball found
@@ -54,6 +63,7 @@ class ContactGrid:
       floor: ``(n_cells + 1,)`` lowest possible contact-ball centre height per
         cell under the penetration bound (``-inf``: no pruning).
       needed: the largest number of candidates a cell needed.
+      memory_budget: the :class:`~mass_net.memory.Budget` it was built under.
     """
 
     def __init__(
@@ -64,7 +74,7 @@ class ContactGrid:
         *,
         cell_size=None,
         capacity=None,
-        max_bytes=2**30,
+        memory_budget=None,
         floor_radius=None,
         max_penetration=0.05,
     ):
@@ -87,12 +97,14 @@ class ContactGrid:
         # (x, y) is within reach + its radius of the cell's rectangle.
         margin = reach + radii.max()
         span = int(math.ceil(margin / cell_size))
-        estimate = n_cells * (2 * span + 1) ** 2 * max(1.0, centers.shape[0] / n_cells) * 4
-        if estimate > max_bytes:
-            raise ValueError(
-                f"contact grid of {shape[0]} x {shape[1]} cells would need about {estimate / 2**20:.0f} MiB "
-                f"(limit {max_bytes / 2**20:.0f} MiB); use larger cells"
-            )
+        # the cells within `margin` of a ball: the cell's square grown by the margin
+        per_ball = min(1.0 + 4.0 * margin / cell_size + math.pi * (margin / cell_size) ** 2, (2 * span + 1) ** 2)
+        budget = memory.as_budget(memory_budget)
+        budget.require(
+            centers.shape[0] * per_ball * _GRID_PAIR_BYTES + n_cells * _GRID_CELL_BYTES,
+            f"a contact grid of {shape[0]:,} x {shape[1]:,} cells ({cell_size:.3g} m) over {centers.shape[0]:,} balls",
+            "use larger cells or fewer balls",
+        )
         cell_of = np.minimum(((centers[:, :2] - lo) // cell_size).astype(np.int64), shape - 1)
         cells, balls, dists = [], [], []
         for di in range(-span, span + 1):
@@ -140,7 +152,7 @@ class ContactGrid:
         self.table = table
         self.overflow = overflow
         self.capacity = capacity
-        self.max_bytes = int(max_bytes)
+        self.memory_budget = budget
         self.origin = lo
         self.cell_size = float(cell_size)
         self.shape = (int(shape[0]), int(shape[1]))
@@ -151,6 +163,11 @@ class ContactGrid:
     @property
     def n_cells(self) -> int:
         return self.shape[0] * self.shape[1]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of its arrays (tables, floors, the balls' centres and radii)."""
+        return int(sum(a.nbytes for a in (self.table, self.overflow, self.floor, self.centers, self.radii)))
 
     def padded_centers(self) -> np.ndarray:
         """``(n_balls + 1, 3)``: the centres and the far padding ball."""
@@ -235,6 +252,10 @@ class TerrainContact:
         distance test ranks all candidates); when one more candidate would
         touch too, :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` is
         raised. ``None``: every candidate (see :data:`NEAREST` for the speed).
+
+    The coordinate tables (``table_bytes``) are refused before they are
+    allocated when they do not fit in the grid's :attr:`ContactGrid.memory_budget`
+    beside the grid.
     """
 
     def __init__(
@@ -285,14 +306,14 @@ class TerrainContact:
             raise ValueError(f"nearest must be at least max_touching = {self.max_touching}, got {nearest!r}")
         self.nearest = None if nearest is None else int(nearest)
         self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
-        # the candidates' coordinates and the cell floors, one float64 row per cell (see _rows)
-        coordinate_bytes = 5 * grid.capacity * (grid.n_cells + 1) * 8
-        limit = grid.max_bytes
-        if coordinate_bytes > limit:
-            raise ValueError(
-                f"the contact tables of {grid.n_cells} cells x {grid.capacity} candidates would need about "
-                f"{coordinate_bytes / 2**20:.0f} MiB (limit {limit / 2**20:.0f} MiB); use larger cells or fewer balls"
-            )
+        # the candidates' coordinates and the cell floors, one row per cell (see _rows): 5 float64 columns, their
+        # stacked copy, and the program's constant of them
+        self.table_bytes = 5 * grid.capacity * (grid.n_cells + 1) * (8 + 8 + 8)
+        grid.memory_budget.holding(grid.nbytes).require(
+            self.table_bytes,
+            f"the contact tables of {grid.n_cells:,} cells x {grid.capacity} candidates",
+            "use larger cells or fewer balls",
+        )
         self._centers = grid.padded_centers()
         self._ball_radii = grid.padded_radii()
 
@@ -470,6 +491,7 @@ def terrain_contact(
     gravity=9.81,
     max_penetration=0.05,
     nearest=NEAREST,
+    memory_budget=None,
 ) -> TerrainContact:
     """The contact hook between a vehicle's wheels and a terrain (and rocks).
 
@@ -486,6 +508,7 @@ def terrain_contact(
         a sunken wheel could touch.
       nearest: the law runs on this many deepest overlaps (see :class:`TerrainContact`);
         default :data:`NEAREST`; ``None``: on every candidate.
+      memory_budget: of the grid and its tables (:class:`ContactGrid`).
     """
     centers = np.asarray(terrain.centers, np.float64)
     radii = np.full(centers.shape[0], float(terrain.radius))
@@ -503,6 +526,7 @@ def terrain_contact(
         capacity=capacity,
         floor_radius=float(np.min(vehicle.wheel_radius)),
         max_penetration=max_penetration,
+        memory_budget=memory_budget,
     )
     law = terrain.law
     load = vehicle.total_mass * gravity / len(vehicle.wheels)

@@ -12,10 +12,17 @@ Geometry on the host (numpy, float64): a uniform xy grid over the triangles'
 bounding boxes gives candidates for vertical ray casts (:meth:`Surface.height`)
 and for exact point-to-net distances (:func:`distance_to_surface`). The
 settling of the thrown balls runs in JAX (:func:`ball_mesh`).
+
+Memory: every source and meshing function takes ``memory_budget=`` (a
+:class:`mass_net.memory.Budget`, bytes, or ``None``: half this machine's
+memory) and refuses (:class:`~mass_net.memory.OverBudget`) before allocating
+when its estimated peak does not fit: :func:`heightfield_bytes` for a
+heightfield's grids and triangle net, :func:`lattice_bytes` for the balls.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -27,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from mass_net import memory
+
 __all__ = [
     "GroundLaw",
     "Surface",
@@ -36,7 +45,9 @@ __all__ = [
     "distance_to_surface",
     "from_heightfield",
     "from_mesh",
+    "heightfield_bytes",
     "hills",
+    "lattice_bytes",
     "load_heightfield",
     "place_on_heightfield",
     "plane",
@@ -47,6 +58,22 @@ __all__ = [
 _ROW_FACTOR = math.sqrt(3.0) / 2.0
 # Largest number of (query, triangle) pairs handled at once by the host geometry.
 _PAIR_CHUNK = 2_000_000
+
+# Peak host bytes, measured with tracemalloc (numpy 2, float64 geometry):
+# per heightfield sample while a generator and from_heightfield build the Surface (hills and plane 183-185,
+# rocks 209, a float32 .npz loaded 189; the Surface keeps 80: vertices 24, faces 48, heights 8);
+_SURFACE_PEAK = 216
+# per sample kept by a heightfield Surface once its balls are placed (80 + 24 of cached vertex normals);
+_SURFACE_HELD = 104
+# per sample while choose_ball_radius reads a heightfield's spectrum (320-335, on top of the Surface);
+_SPECTRUM_PEAK = 344
+# per lattice point while place_on_heightfield places its balls (318-380; a Terrain keeps 24 per ball);
+_LATTICE_PEAK = 400
+# per byte of a mesh file while trimesh reads it (obj 10, stl 15, ply 22);
+_MESH_PER_FILE_BYTE = 24
+# ball_mesh: per (ball, triangle) pair of its host distance queries (at most _PAIR_CHUNK pairs at once), the pairs
+# per ball, and per ball besides (9,000 to 150,000 balls on 16,000 and 64,000 faces: 235 MB to 0.8 GB, 5-25 kB/ball).
+_PAIR_BYTES, _PAIRS_PER_BALL, _BALL_MESH_HOST = 350, 50, 2_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,6 +127,13 @@ class Surface:
     @property
     def is_heightfield(self) -> bool:
         return self.heights is not None
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of its arrays, counting the vertex normals (and a mesh's triangle grid) it caches on first use."""
+        arrays = (self.vertices, self.faces, self.heights, self.rocks)
+        held = sum(a.nbytes for a in arrays if a is not None) + self.vertices.nbytes  # + normals, (n_vertices, 3)
+        return int(held + (0 if self.heights is not None else 32 * self.n_faces))
 
     @property
     def n_faces(self) -> int:
@@ -196,6 +230,11 @@ class Terrain:
         return int(self.centers.shape[0])
 
     @property
+    def nbytes(self) -> int:
+        """Bytes of its balls and of its :class:`Surface`."""
+        return int(self.centers.nbytes + self.surface.nbytes)
+
+    @property
     def bounds(self) -> tuple[float, float, float, float]:
         """``(x_min, y_min, x_max, y_max)`` of the ball centres (m)."""
         lo = self.centers[:, :2].min(axis=0)
@@ -206,14 +245,16 @@ class Terrain:
 # -- sources ------------------------------------------------------------------
 
 
-def from_mesh(source) -> Surface:
+def from_mesh(source, *, memory_budget=None) -> Surface:
     """A :class:`Surface` from a mesh file (any format trimesh reads) or a ``trimesh.Trimesh``.
 
     Files are read with ``trimesh.load(path, force="mesh")`` (scenes are
     merged into one mesh). Duplicate vertices are merged (STL stores each
     triangle's corners separately), degenerate faces dropped, and every face
     whose normal points down (``n_z < 0``) is flipped so that normals point
-    up: the terrain is z up.
+    up: the terrain is z up. A file whose reading would not fit in
+    ``memory_budget`` (:mod:`mass_net.memory`; estimated from its size) is
+    refused before it is read.
 
     Raises:
       ValueError: a missing or unreadable file, a mesh without faces, or
@@ -229,6 +270,13 @@ def from_mesh(source) -> Surface:
         name = f"mesh file {str(path)!r}"
         if not path.is_file():
             raise ValueError(f"{name} does not exist or is not a file")
+        size = path.stat().st_size
+        _require(
+            memory_budget,
+            _MESH_PER_FILE_BYTE * size,
+            f"reading {name} ({memory.format_bytes(size)})",
+            "use a smaller mesh (fewer faces)",
+        )
         try:
             mesh = trimesh.load(path, force="mesh", process=False)
         except Exception as error:  # trimesh raises many types on bad files
@@ -269,7 +317,7 @@ def from_mesh(source) -> Surface:
     return Surface(vertices=vertices[used], faces=remap[faces])
 
 
-def from_heightfield(z, spacing, origin=(0.0, 0.0)) -> Surface:
+def from_heightfield(z, spacing, origin=(0.0, 0.0), *, memory_budget=None) -> Surface:
     """A heightfield :class:`Surface`: ``z[row, col]`` (m) at ``x = x0 + col*spacing``, ``y = y0 + row*spacing``.
 
     Each grid cell becomes two triangles, both counter-clockwise seen from
@@ -280,12 +328,21 @@ def from_heightfield(z, spacing, origin=(0.0, 0.0)) -> Surface:
       z: ``(rows, cols)`` heights (m), at least 2 x 2, finite.
       spacing: grid spacing (m), positive.
       origin: ``(x0, y0)`` (m) of ``z[0, 0]``.
+      memory_budget: see :mod:`mass_net.memory`: the triangle net
+        (:func:`heightfield_bytes`) is refused before it is allocated.
     """
+    shape = np.shape(z)
+    if len(shape) != 2:
+        raise ValueError(f"a heightfield must be a 2-D array (rows, cols), got shape {shape}")
+    if shape[0] < 2 or shape[1] < 2:
+        raise ValueError(f"a heightfield needs at least 2 x 2 samples, got shape {shape}")
+    _require(
+        memory_budget,
+        heightfield_bytes(*shape),
+        f"a heightfield of {shape[0]:,} x {shape[1]:,} samples",
+        "use a smaller or coarser heightfield",
+    )
     z = np.asarray(z, np.float64)
-    if z.ndim != 2:
-        raise ValueError(f"a heightfield must be a 2-D array (rows, cols), got shape {z.shape}")
-    if z.shape[0] < 2 or z.shape[1] < 2:
-        raise ValueError(f"a heightfield needs at least 2 x 2 samples, got shape {z.shape}")
     bad = ~np.isfinite(z)
     if np.any(bad):
         row, col = np.argwhere(bad)[0]
@@ -308,12 +365,32 @@ def from_heightfield(z, spacing, origin=(0.0, 0.0)) -> Surface:
     return Surface(vertices=vertices, faces=faces.astype(np.int64), heights=z.copy(), spacing=spacing, origin=origin)
 
 
-def load_heightfield(path, spacing=None) -> Surface:
+def _stored_shape(path, suffix):
+    """The shape of the heights in a ``.npy`` or ``.npz`` from its header, without reading them (or ``None``)."""
+    import zipfile
+
+    fmt = np.lib.format
+    try:
+        with contextlib.ExitStack() as stack:
+            if suffix == ".npy":
+                f = stack.enter_context(open(path, "rb"))
+            else:
+                f = stack.enter_context(stack.enter_context(zipfile.ZipFile(path)).open("z.npy"))
+            version = fmt.read_magic(f)
+            read = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}.get(version)
+            return None if read is None else tuple(read(f)[0])
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+
+
+def load_heightfield(path, spacing=None, *, memory_budget=None) -> Surface:
     """A heightfield :class:`Surface` from a ``.npy`` or ``.npz`` file.
 
     ``.npy``: the ``(rows, cols)`` height array (m); ``spacing`` (m) is then
     required. ``.npz``: arrays ``z`` and ``spacing`` (a scalar), optionally
     ``origin`` ``(x0, y0)``; an explicit ``spacing`` argument overrides the file's.
+    A heightfield that would not fit in ``memory_budget`` (:mod:`mass_net.memory`)
+    is refused from the array's header, before it is read.
     """
     path = Path(path)
     if not path.is_file():
@@ -321,6 +398,14 @@ def load_heightfield(path, spacing=None) -> Surface:
     suffix = path.suffix.lower()
     if suffix not in (".npy", ".npz"):
         raise ValueError(f"heightfield file {str(path)!r}: unknown suffix {suffix!r}; use .npy or .npz")
+    shape = _stored_shape(path, suffix)
+    if shape is not None and len(shape) == 2:
+        _require(
+            memory_budget,
+            heightfield_bytes(*shape),
+            f"heightfield file {str(path)!r} of {shape[0]:,} x {shape[1]:,} samples",
+            "use a smaller or coarser heightfield",
+        )
     try:
         data = np.load(path, allow_pickle=False)
     except Exception as error:
@@ -350,12 +435,33 @@ def load_heightfield(path, spacing=None) -> Surface:
     if spacing.size != 1:
         raise ValueError(f"heightfield file {str(path)!r}: 'spacing' must be a scalar, got shape {spacing.shape}")
     try:
-        return from_heightfield(z, float(spacing.ravel()[0]), origin)
+        return from_heightfield(z, float(spacing.ravel()[0]), origin, memory_budget=memory_budget)
     except ValueError as error:
         raise ValueError(f"heightfield file {str(path)!r}: {error}") from error
 
 
-def _grid_axes(size, spacing, origin, what):
+def heightfield_bytes(rows, cols) -> int:
+    """Peak host bytes (estimate) of building a ``rows x cols`` heightfield :class:`Surface`.
+
+    What a generator (:func:`plane`, :func:`hills`, :func:`rocks`) or
+    :func:`from_heightfield` allocates: the height grid and its temporaries,
+    the vertices ``(rows cols, 3)`` and the two triangles per cell
+    ``(2 (rows - 1) (cols - 1), 3)``; within 20 % of the measured peak.
+    """
+    return _SURFACE_PEAK * int(rows) * int(cols)
+
+
+def lattice_bytes(n_balls) -> int:
+    """Peak host bytes (estimate) of placing ``n_balls`` terrain balls with :func:`place_on_heightfield`."""
+    return _LATTICE_PEAK * int(n_balls)
+
+
+def _require(budget, estimate, what, advice):
+    memory.as_budget(budget).require(estimate, what, advice)
+
+
+def _grid_shape(size, spacing, what):
+    """``(size, spacing, cols, rows)`` of a generated patch, validated, without allocating."""
     size = tuple(float(s) for s in np.asarray(size, np.float64).ravel())
     if len(size) != 2 or not all(s > 0 and math.isfinite(s) for s in size):
         raise ValueError(f"{what}: size must be two positive lengths (x, y) in m, got {size!r}")
@@ -364,6 +470,25 @@ def _grid_axes(size, spacing, origin, what):
         raise ValueError(f"{what}: spacing must be positive and finite, got {spacing!r}")
     cols = max(int(round(size[0] / spacing)) + 1, 2)
     rows = max(int(round(size[1] / spacing)) + 1, 2)
+    return size, spacing, cols, rows
+
+
+def _require_grid(budget, size, spacing, what, *, per_sample=0, extra=0):
+    """Refuse a generated patch whose grids would not fit.
+
+    ``per_sample``: bytes per sample beyond a plain heightfield's; ``extra``: bytes besides.
+    """
+    size, spacing, cols, rows = _grid_shape(size, spacing, what)
+    _require(
+        budget,
+        heightfield_bytes(rows, cols) + per_sample * rows * cols + extra,
+        f"{what}: a heightfield of {rows:,} x {cols:,} samples ({size[0]:g} x {size[1]:g} m at spacing {spacing:g} m)",
+        "use a smaller size or a larger spacing",
+    )
+
+
+def _grid_axes(size, spacing, origin, what):
+    size, spacing, cols, rows = _grid_shape(size, spacing, what)
     if origin is None:
         origin = (-0.5 * (cols - 1) * spacing, -0.5 * (rows - 1) * spacing)
     origin = tuple(float(o) for o in origin)
@@ -372,14 +497,16 @@ def _grid_axes(size, spacing, origin, what):
     return size, spacing, origin, x, y
 
 
-def plane(size=(20.0, 12.0), *, spacing=0.5, height=0.0, origin=None) -> Surface:
+def plane(size=(20.0, 12.0), *, spacing=0.5, height=0.0, origin=None, memory_budget=None) -> Surface:
     """A flat heightfield at ``z = height`` (m).
 
     ``size`` ``(x, y)`` (m) is rounded to whole cells of ``spacing`` (m);
-    ``origin`` ``(x0, y0)`` defaults to centring the patch on ``(0, 0)``.
+    ``origin`` ``(x0, y0)`` defaults to centring the patch on ``(0, 0)``;
+    ``memory_budget``: see :mod:`mass_net.memory` (refused before allocating).
     """
+    _require_grid(memory_budget, size, spacing, "plane")
     _, spacing, origin, x, y = _grid_axes(size, spacing, origin, "plane")
-    return from_heightfield(np.full((y.size, x.size), float(height)), spacing, origin)
+    return from_heightfield(np.full((y.size, x.size), float(height)), spacing, origin, memory_budget=memory_budget)
 
 
 def _gaussian_bumps(x, y, size, origin, n_bumps, rng):
@@ -395,7 +522,9 @@ def _gaussian_bumps(x, y, size, origin, n_bumps, rng):
     return z
 
 
-def hills(size=(20.0, 12.0), height=0.4, *, seed=1, n_bumps=None, spacing=None, origin=None) -> Surface:
+def hills(
+    size=(20.0, 12.0), height=0.4, *, seed=1, n_bumps=None, spacing=None, origin=None, memory_budget=None
+) -> Surface:
     """Smooth rolling hills: a sum of Gaussian bumps and hollows, peak to trough ``height`` (m).
 
     ``z = height (h - min h) / (max h - min h)`` with
@@ -411,6 +540,8 @@ def hills(size=(20.0, 12.0), height=0.4, *, seed=1, n_bumps=None, spacing=None, 
         more bumps on the same area are narrower, a finer relief.
       spacing: grid spacing (m), default ``min(0.1, s_min / 5)``.
       origin: ``(x0, y0)`` (m); default centres the patch on ``(0, 0)``.
+      memory_budget: see :mod:`mass_net.memory`: the grids (:func:`heightfield_bytes`)
+        and the bumps' parameters are refused before they are allocated.
     """
     size_ = tuple(float(s) for s in np.asarray(size, np.float64).ravel())
     if len(size_) != 2 or not all(s > 0 and math.isfinite(s) for s in size_):
@@ -424,12 +555,13 @@ def hills(size=(20.0, 12.0), height=0.4, *, seed=1, n_bumps=None, spacing=None, 
     n_bumps = int(n_bumps)
     if spacing is None:
         spacing = min(0.1, 0.25 * math.sqrt(size_[0] * size_[1] / n_bumps) / 5.0)
+    _require_grid(memory_budget, size_, spacing, "hills", extra=5 * 8 * n_bumps)  # 5 draws of n_bumps floats
     size_, spacing, origin, x, y = _grid_axes(size_, spacing, origin, "hills")
     rng = np.random.default_rng(seed)
     z = _gaussian_bumps(x, y, size_, origin, n_bumps, rng)
     relief = z.max() - z.min()
     z = (z - z.min()) * (height / relief) if relief > 0 else np.zeros_like(z)
-    return from_heightfield(z, spacing, origin)
+    return from_heightfield(z, spacing, origin, memory_budget=memory_budget)
 
 
 def rocks(
@@ -441,6 +573,7 @@ def rocks(
     base_height=0.0,
     spacing=None,
     origin=None,
+    memory_budget=None,
 ) -> Surface:
     """Rock caps on flat (``base_height = 0``) or gently hilly ground.
 
@@ -464,10 +597,13 @@ def rocks(
         raise ValueError(f"rocks: base_height must be non-negative and finite, got {base_height!r}")
     if spacing is None:
         spacing = min(0.1, lo / 4.0)
+    size_, _, _, _ = _grid_shape(size, spacing, "rocks")
+    n_bumps = max(1, int(round(size_[0] * size_[1] / 10.0))) if base_height > 0 else 0
+    _require_grid(memory_budget, size_, spacing, "rocks", extra=40 * (n_bumps + int(n_rocks)))
     size_, spacing, origin, x, y = _grid_axes(size, spacing, origin, "rocks")
     rng = np.random.default_rng(seed)
     if base_height > 0:
-        base = _gaussian_bumps(x, y, size_, origin, max(1, int(round(size_[0] * size_[1] / 10.0))), rng)
+        base = _gaussian_bumps(x, y, size_, origin, n_bumps, rng)
         base = (base - base.min()) * (base_height / max(np.ptp(base), 1e-300))
     else:
         base = np.zeros((y.size, x.size))
@@ -480,7 +616,7 @@ def rocks(
     for px, py, rho, h in zip(cx, cy, radius, cap_height):
         d2 = ((x[None, :] - px) ** 2 + (y[:, None] - py) ** 2) / (rho * rho)
         caps = np.maximum(caps, h * np.clip(1.0 - d2, 0.0, None) ** 2)
-    surface = from_heightfield(base + caps, spacing, origin)
+    surface = from_heightfield(base + caps, spacing, origin, memory_budget=memory_budget)
     table = np.stack([cx, cy, radius, cap_height], axis=1) if n_rocks else np.zeros((0, 4))
     return dataclasses.replace(surface, rocks=table)
 
@@ -747,16 +883,23 @@ def _heightfield_interpolate(surface, values, x, y):
 # -- ball radius --------------------------------------------------------------
 
 
-def _sampled_heights(surface):
-    """``(z, spacing)``: the heightfield, or the mesh rasterised by vertical ray casts (holes at the mean)."""
+def _sampled_shape(surface):
+    """``(rows, cols, spacing)`` of :func:`_sampled_heights`' grid, without rasterising."""
     if surface.heights is not None:
-        return surface.heights, float(surface.spacing)
+        return (*surface.heights.shape, float(surface.spacing))
     x0, y0, x1, y1 = surface.bounds
     edges = surface.vertices[surface.faces[:, [1, 2, 0]], :2] - surface.vertices[surface.faces, :2]
     spacing = float(np.median(np.linalg.norm(edges, axis=-1)))
     spacing = max(spacing, math.sqrt((x1 - x0) * (y1 - y0) / 1_000_000), 1e-9)
-    cols = max(int((x1 - x0) / spacing) + 1, 2)
-    rows = max(int((y1 - y0) / spacing) + 1, 2)
+    return max(int((y1 - y0) / spacing) + 1, 2), max(int((x1 - x0) / spacing) + 1, 2), spacing
+
+
+def _sampled_heights(surface):
+    """``(z, spacing)``: the heightfield, or the mesh rasterised by vertical ray casts (holes at the mean)."""
+    if surface.heights is not None:
+        return surface.heights, float(surface.spacing)
+    x0, y0, _, _ = surface.bounds
+    rows, cols, spacing = _sampled_shape(surface)
     yy, xx = np.meshgrid(y0 + spacing * np.arange(rows), x0 + spacing * np.arange(cols), indexing="ij")
     z = surface.height(xx, yy)
     finite = np.isfinite(z)
@@ -814,7 +957,9 @@ def _relief_scales(z, spacing, tolerance):
     return 1.0 / k_star, float(max(0.0, -(mean - spread).min())), float(max(0.0, (mean + spread).max()))
 
 
-def choose_ball_radius(surface: Surface, wheel_radius=0.17, *, tolerance=0.005, min_radius=None) -> float:
+def choose_ball_radius(
+    surface: Surface, wheel_radius=0.17, *, tolerance=0.005, min_radius=None, memory_budget=None
+) -> float:
     """The terrain balls' radius (m) from the surface's spatial bandwidth and the wheel size (paper 3.2).
 
     ``r = max(r_floor, min(wheel_radius, lambda_min / 4, 1 / (2 kappa_top), 1 / (4 kappa_hollow)))``
@@ -835,7 +980,9 @@ def choose_ball_radius(surface: Surface, wheel_radius=0.17, *, tolerance=0.005, 
       than that is below what the wheel resolves.
 
     A plane gives ``wheel_radius``. Every meshing function takes an explicit
-    ``radius=`` instead.
+    ``radius=`` instead. The spectrum's grids (about 340 bytes a sample) are
+    refused before they are allocated when they do not fit in
+    ``memory_budget`` (:mod:`mass_net.memory`).
     """
     wheel_radius = float(wheel_radius)
     if not (wheel_radius > 0 and math.isfinite(wheel_radius)):
@@ -845,6 +992,13 @@ def choose_ball_radius(surface: Surface, wheel_radius=0.17, *, tolerance=0.005, 
     floor = wheel_radius / 8.0 if min_radius is None else float(min_radius)
     if not (floor > 0 and math.isfinite(floor)):
         raise ValueError(f"min_radius must be positive and finite, got {min_radius!r}")
+    rows, cols, _ = _sampled_shape(surface)
+    _require(
+        memory_budget,
+        _SPECTRUM_PEAK * rows * cols,
+        f"choose_ball_radius: the spectrum of {rows:,} x {cols:,} height samples",
+        "give the ball radius instead of choosing it, or use a smaller surface",
+    )
     z, spacing = _sampled_heights(surface)
     wavelength, top, hollow = _relief_scales(z, spacing, tolerance)
     radius = min(
@@ -856,12 +1010,12 @@ def choose_ball_radius(surface: Surface, wheel_radius=0.17, *, tolerance=0.005, 
     return float(max(floor, radius))
 
 
-# -- lattice, memory guard --------------------------------------------------------
+# -- lattice ------------------------------------------------------------------------
 
 
-def _check_radius(radius, spacing, surface, wheel_radius):
+def _check_radius(radius, spacing, surface, wheel_radius, budget):
     if radius is None:
-        radius = choose_ball_radius(surface, wheel_radius)
+        radius = choose_ball_radius(surface, wheel_radius, memory_budget=budget)
     radius = float(radius)
     if not (radius > 0 and math.isfinite(radius)):
         raise ValueError(f"radius must be positive and finite, got {radius!r}")
@@ -880,13 +1034,13 @@ def _lattice_shape(x0, y0, x1, y1, spacing):
     return cols, rows
 
 
-def _guard(n_balls, bytes_per_ball, max_balls, what, area, spacing):
-    if n_balls > max_balls:
-        raise ValueError(
-            f"{what}: about {n_balls:,} balls (footprint {area:.4g} m^2, hex lattice spacing {spacing:.4g} m) "
-            f"would need about {n_balls * bytes_per_ball:,} bytes; the limit is max_balls = {max_balls:,}; "
-            "use a larger radius or spacing, a smaller surface, or raise max_balls"
-        )
+def _require_balls(budget, estimate, what, n_balls, area, spacing):
+    _require(
+        budget,
+        estimate,
+        f"{what}: {n_balls:,} balls (footprint {area:.4g} m^2, hex lattice spacing {spacing:.4g} m)",
+        "use a larger radius or spacing, or a smaller surface",
+    )
 
 
 def _hex_lattice(x0, y0, x1, y1, spacing):
@@ -900,13 +1054,11 @@ def _hex_lattice(x0, y0, x1, y1, spacing):
     return np.stack([x[keep], y[keep]], axis=1), np.stack([col[keep], row[keep]], axis=1)
 
 
-def _check_terrain_options(law, anchored, anchor_stiffness, max_balls):
+def _check_terrain_options(law, anchored, anchor_stiffness):
     if not isinstance(law, GroundLaw):
         raise ValueError(f"law must be a GroundLaw, got {type(law).__name__}")
     if anchored and not (anchor_stiffness > 0 and math.isfinite(anchor_stiffness)):
         raise ValueError(f"anchor_stiffness must be positive and finite when anchored, got {anchor_stiffness!r}")
-    if int(max_balls) < 1:
-        raise ValueError(f"max_balls must be a positive integer, got {max_balls!r}")
 
 
 def _make_terrain(centers, radius, law, surface, anchored, anchor_stiffness):
@@ -934,7 +1086,7 @@ def place_on_heightfield(
     law=GroundLaw(),
     anchored=False,
     anchor_stiffness=1e6,
-    max_balls=4_000_000,
+    memory_budget=None,
 ) -> Terrain:
     """Balls placed directly under a heightfield, their tops on the surface.
 
@@ -950,19 +1102,19 @@ def place_on_heightfield(
     Args:
       radius: ball radius (m); default :func:`choose_ball_radius`.
       spacing: lattice spacing (m), default ``radius``.
-      max_balls: refuse (``ValueError``) before allocating when the lattice
-        would hold more balls.
+      memory_budget: see :mod:`mass_net.memory`: the balls (:func:`lattice_bytes`)
+        and the radius' spectrum are refused before they are allocated.
       Others: stored on the :class:`Terrain`.
     """
     if surface.heights is None:
         raise ValueError("place_on_heightfield needs a heightfield Surface; use ball_mesh for a mesh")
-    _check_terrain_options(law, anchored, anchor_stiffness, max_balls)
-    radius, spacing = _check_radius(radius, spacing, surface, wheel_radius)
+    _check_terrain_options(law, anchored, anchor_stiffness)
+    radius, spacing = _check_radius(radius, spacing, surface, wheel_radius, memory_budget)
     x0, y0, x1, y1 = surface.bounds
     box = (x0 + radius, y0 + radius, x1 - radius, y1 - radius)
     cols, rows = _lattice_shape(*box, spacing)
     area = max(box[2] - box[0], 0.0) * max(box[3] - box[1], 0.0)
-    _guard(cols * rows, 7 * 8 * 4, int(max_balls), "place_on_heightfield", area, spacing)
+    _require_balls(memory_budget, lattice_bytes(cols * rows), "place_on_heightfield", cols * rows, area, spacing)
     xy, _ = _hex_lattice(*box, spacing)
     p = np.concatenate([xy, surface.height(xy[:, 0], xy[:, 1])[:, None]], axis=1)
     centers = p - radius * surface.normal(xy[:, 0], xy[:, 1])
@@ -1082,7 +1234,7 @@ def ball_mesh(
     seed=0,
     steps=300,
     jitter=0.01,
-    max_balls=4_000_000,
+    memory_budget=None,
 ) -> Terrain:
     """Dynamic ball meshing (paper 3.2): balls thrown onto a rigid net settle with their tops on the surface.
 
@@ -1135,14 +1287,14 @@ def ball_mesh(
       steps: integration steps (rounded down to a multiple of 25); the balls
         land after about 150 and are at rest by 200.
       jitter: lattice jitter as a fraction of the spacing.
-      max_balls: refuse (``ValueError``) before allocating when the lattice
-        would hold more balls.
+      memory_budget: see :mod:`mass_net.memory`: the balls' host geometry and
+        their settling program's arrays are refused before they are allocated.
       Others: stored on the :class:`Terrain`.
     """
     from mass_net import integrate, network, stability
 
-    _check_terrain_options(law, anchored, anchor_stiffness, max_balls)
-    radius, spacing = _check_radius(radius, spacing, surface, wheel_radius)
+    _check_terrain_options(law, anchored, anchor_stiffness)
+    radius, spacing = _check_radius(radius, spacing, surface, wheel_radius, memory_budget)
     refresh, nearest = 25, 8
     steps = int(steps)
     if steps < refresh:
@@ -1155,7 +1307,10 @@ def ball_mesh(
     # candidate triangles per ball: triangle density times the ball's path box
     per_ball = surface.n_faces / max(area, 1e-300) * (3.0 * radius + 2.0 * math.sqrt(area / surface.n_faces)) ** 2
     itemsize = 8 if jax.config.jax_enable_x64 else 4
-    _guard(cols * rows, int(per_ball * (8 + 24 * itemsize) + 64 * itemsize), int(max_balls), "ball_mesh", area, spacing)
+    n = cols * rows
+    device = n * int(per_ball * (8 + 24 * itemsize) + 64 * itemsize)  # the candidates' triangles, the state
+    host = min(n * _PAIRS_PER_BALL, _PAIR_CHUNK) * _PAIR_BYTES + n * _BALL_MESH_HOST
+    _require_balls(memory_budget, device + host, "ball_mesh", n, area, spacing)
 
     xy, index = _hex_lattice(x0, y0, x1, y1, spacing)
     rng = np.random.default_rng(seed)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from mass_net import terrain
+from mass_net import memory, terrain
 
 TOLERANCE = 0.25  # of r: distance of each centre to the surface, and of the top envelope
 
@@ -397,15 +397,18 @@ def test_too_many_balls_are_refused_before_allocating():
     r = 1e-4
     cols = math.floor(20.0 / r + 1e-9) + 1
     rows = math.floor(12.0 / (r * math.sqrt(3.0) / 2.0) + 1e-9) + 1
+    budget = memory.Budget(2**30, source="a test's 1 GiB")
     tracemalloc.start()
     try:
-        with pytest.raises(ValueError) as info:
-            terrain.ball_mesh(surface, radius=r)
+        with pytest.raises(memory.OverBudget) as info:
+            terrain.ball_mesh(surface, radius=r, memory_budget=budget)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     message = str(info.value)
-    assert f"{cols * rows:,} balls" in message and "max_balls = 4,000,000" in message and "bytes" in message
+    assert f"ball_mesh: {cols * rows:,} balls" in message
+    assert "over the memory budget of 1.00 GiB (a test's 1 GiB)" in message
+    assert info.value.estimate > 2**30 and memory.format_bytes(info.value.estimate) in message
     assert peak < 2_000_000, f"{peak} bytes allocated before refusing"
-    with pytest.raises(ValueError, match=r"balls .* max_balls = 100\b"):
-        terrain.place_on_heightfield(surface, radius=0.1, max_balls=100)
+    with pytest.raises(memory.OverBudget, match=r"place_on_heightfield: .* balls .* budget of 100 B"):
+        terrain.place_on_heightfield(surface, radius=0.1, memory_budget=100)

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mass_net import NetworkBuilder, contacts, integrate, rollout, terrain, vehicles, verlet
+from mass_net import NetworkBuilder, contacts, integrate, memory, rollout, terrain, vehicles, verlet
 from tests.worlds import vehicle_world
 
 G = 9.81
@@ -354,7 +354,12 @@ def test_contact_tables_too_large_for_memory_are_refused_with_the_numbers():
         wheels=np.array([0]), wheel_radius=np.array([0.17]), axles=None, contact_law="contact", total_mass=10.0
     )
     hook = contacts.terrain_contact(ground, ball)
-    need = 5 * hook.grid.table.size * 8
-    hook.grid.max_bytes = need - 1  # as if the limit were just below what the coordinates need
-    with pytest.raises(ValueError, match=r"contact tables of \d+ cells x \d+ candidates would need about"):
+    assert hook.table_bytes >= 5 * hook.grid.table.size * 8  # at least the float64 coordinates of every candidate
+    # as if the budget were just below what the grid holds and the coordinates need
+    hook.grid.memory_budget = memory.Budget(hook.grid.nbytes + hook.table_bytes - 1, source="a test's")
+    with pytest.raises(memory.OverBudget, match=r"contact tables of [\d,]+ cells x \d+ candidates would need about"):
         contacts.TerrainContact(hook.grid, hook.masses, hook.radii, law="contact")
+    hook.grid.memory_budget = memory.Budget(hook.grid.nbytes + hook.table_bytes, source="a test's")
+    contacts.TerrainContact(hook.grid, hook.masses, hook.radii, law="contact")  # it fits exactly
+    with pytest.raises(memory.OverBudget, match=r"a contact grid of [\d,]+ x [\d,]+ cells .* budget of 1.00 KiB"):
+        contacts.terrain_contact(ground, ball, memory_budget=1024)
