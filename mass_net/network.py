@@ -393,6 +393,12 @@ class NetworkBuilder:
             return np.zeros((0, self.dim))
         return np.concatenate(self._positions)
 
+    def radii(self) -> np.ndarray:
+        """``(n_masses,)`` radii (m) of the masses added so far."""
+        if not self._radius:
+            return np.zeros(0)
+        return np.concatenate(self._radius)
+
     def add_masses(self, positions, *, mass=1.0, radius=0.0, fixed=False, label=None) -> np.ndarray:
         """Add punctual masses; returns their indices.
 

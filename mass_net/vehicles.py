@@ -34,6 +34,7 @@ __all__ = [
     "Vehicle",
     "build",
     "frame_axes",
+    "part_name",
     "reference_point",
     "rigid6",
     "rim_wheel",
@@ -62,6 +63,8 @@ class Vehicle:
         ``mean(front) - mean(rear)``, left ``mean(left) - mean(right)``.
       total_mass: kg.
       dim: 2 or 3.
+      parts: what each of ``masses`` is, in the same order (``"cart 2 rear-left
+        corner"``, ``"front left wheel"``), for messages; see :func:`part_name`.
     """
 
     kind: str
@@ -75,6 +78,7 @@ class Vehicle:
     frame: tuple
     total_mass: float
     dim: int
+    parts: tuple = ()
 
 
 def _place(local, start, heading, dim):
@@ -87,6 +91,21 @@ def _place(local, start, heading, dim):
     if dim == 3 and len(start) > 2:
         out[:, 2] = local[:, 2] + float(start[2])
     return out
+
+
+def _parts(masses, names):
+    """``names`` (``{mass index: name}``) in the order of ``masses``; unnamed masses get ``"mass i"``."""
+    return tuple(names.get(int(i), f"mass {int(i)}") for i in masses)
+
+
+def part_name(vehicle: Vehicle, mass) -> str:
+    """What network mass ``mass`` is on ``vehicle``: ``"cart 4 rear-left corner (mass 25)"``, or ``"mass 25"``."""
+    mass = int(mass)
+    where = np.flatnonzero(np.asarray(vehicle.masses) == mass)
+    parts = getattr(vehicle, "parts", ())
+    if where.size and len(parts) == len(vehicle.masses):
+        return f"{parts[int(where[0])]} (mass {mass})"
+    return f"mass {mass}"
 
 
 def _all_pairs(idx):
@@ -189,6 +208,14 @@ def train(builder, spec: TrainSpec = TrainSpec(), *, start=(0.0, 0.0), heading=0
     lead = carts[0]
     masses = np.arange(first + 1, builder.n_masses)
     builder.label(name, masses)
+    names = {}
+    for k, corners in enumerate(carts):
+        for corner, where in zip(corners, ("front-left", "front-right", "rear-left", "rear-right")):
+            names[int(corner)] = f"cart {k + 1} {where} corner"
+        names[int(wheels[2 * k])] = f"cart {k + 1} left wheel"
+        names[int(wheels[2 * k + 1])] = f"cart {k + 1} right wheel"
+    for k in range(1, spec.n_carts):
+        names[int(joints[4 * (k - 1)][0])] = f"pin joint of carts {k} and {k + 1}"
     return Vehicle(
         kind="train",
         masses=masses,
@@ -206,6 +233,7 @@ def train(builder, spec: TrainSpec = TrainSpec(), *, start=(0.0, 0.0), heading=0
         ),
         total_mass=float(total),
         dim=2,
+        parts=_parts(masses, names),
     )
 
 
@@ -317,6 +345,13 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
     axles = np.array([(right, left) for left, right in hubs for _ in range(2)])
     masses = np.arange(first, builder.n_masses)
     builder.label(name, masses)
+    names = {}
+    for module, (left, right), top in zip(("front", "middle", "rear"), hubs, tops):
+        names.update({int(left): f"{module} left wheel", int(right): f"{module} right wheel"})
+        names[int(top)] = f"{module} module top"
+    names.update({int(joints[0]): "front-middle joint", int(joints[1]): "middle-rear joint"})
+    if pull is not None:
+        names[int(pull[0])] = "hitch"
     total = 6 * spec.wheel_mass + 3 * spec.top_mass + 2 * spec.joint_mass + (spec.hitch_mass if spec.hitch > 0 else 0.0)
     return Vehicle(
         kind=kind,
@@ -330,6 +365,7 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
         frame=(np.array([tops[2]]), np.array([tops[0]]), np.array([hubs[1][1]]), np.array([hubs[1][0]])),
         total_mass=float(total),
         dim=3,
+        parts=_parts(masses, names),
     )
 
 
@@ -464,6 +500,11 @@ def tracked(
     contact = np.concatenate(track_balls)
     masses = np.arange(first, builder.n_masses)
     builder.label(name, masses)
+    names = {int(t): f"{end} chassis top" for t, end in zip(tops, ("front", "rear"))}
+    for (side, end), (inner, outer) in discs.items():
+        names.update({int(inner): f"{side} {end} wheel, inner disc", int(outer): f"{side} {end} wheel, outer disc"})
+    for side, balls in zip(("left", "right"), track_balls):
+        names.update({int(b): f"{side} track ball {i + 1}" for i, b in enumerate(balls)})
     total = 6 * spec.wheel_mass + 2 * spec.balls_per_track * spec.ball_mass + spec.chassis_mass
     lf, lr = discs[("left", "front")][0], discs[("left", "rear")][0]
     rf, rr = discs[("right", "front")][0], discs[("right", "rear")][0]
@@ -479,6 +520,7 @@ def tracked(
         frame=(np.array([lr, rr]), np.array([lf, rf]), np.array([rf, rr]), np.array([lf, lr])),
         total_mass=float(total),
         dim=3,
+        parts=_parts(masses, names),
     )
 
 
@@ -560,6 +602,7 @@ def rim_wheel(builder, spec: RimWheelSpec = RimWheelSpec(), *, center=None, name
         frame=(np.array([rim[2 * quarter]]), np.array([rim[0]]), np.array([hub]), np.array([hub])),
         total_mass=float(spec.total_mass),
         dim=dim,
+        parts=_parts(masses, {int(hub): "hub", **{int(b): f"rim ball {i + 1}" for i, b in enumerate(rim)}}),
     )
 
 
