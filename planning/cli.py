@@ -10,6 +10,12 @@
 Exit status: 0 when the command completed (whatever the plans' success), 2 for
 bad input (a scenario, a placements file, an option; the message names the
 file, the key and the problem), 1 for an internal error.
+
+Memory: every command that builds a world takes ``--max-memory SIZE`` (bytes,
+or ``8G``, ``512M``: :func:`mass_net.memory.parse_size`; default half this
+machine's memory), one budget for the terrain, the contact tables, a chunk of
+plans and the recorded frames, each estimated before it is allocated; what
+does not fit is refused with exit status 2, naming the key or option to change.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["main"]
+__all__ = ["BadInput", "add_memory_option", "main", "make_world", "memory_budget"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_SCENARIO = "corridor_train.toml"
@@ -138,14 +144,65 @@ def _enable_precision(scn):
         jax.config.update("jax_enable_x64", True)
 
 
-def _world(scn, path):
+def add_memory_option(parser) -> None:
+    """The ``--max-memory SIZE`` option of a command that builds a world (read by :func:`memory_budget`)."""
+    parser.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="memory budget: bytes, or with a suffix K, M, G, T (powers of 1024) such as 8G "
+        "(default: half this machine's memory)",
+    )
+
+
+def memory_budget(args):
+    """The :class:`~mass_net.memory.Budget` of ``--max-memory`` (a bad size is :class:`BadInput`)."""
+    from mass_net import memory
+
+    text = getattr(args, "max_memory", None)
+    if text is None:
+        return memory.default_budget(option="--max-memory")
+    try:
+        return memory.Budget(memory.parse_size(text), source=f"--max-memory {text}", option="--max-memory")
+    except ValueError as err:
+        raise BadInput(f"--max-memory: {err}") from None
+
+
+def make_world(scn, path, budget):
+    """:func:`planning.world.build_world` under ``budget``; a :class:`~planning.world.WorldError` is BadInput."""
     from planning.world import WorldError, build_world
 
     _enable_precision(scn)
     try:
-        return build_world(scn)
+        return build_world(scn, memory_budget=budget)
     except WorldError as err:
         raise BadInput(f"{path}: {err}") from None
+
+
+def _require(budget, estimate, what, option, advice, path):
+    """Refuse a run whose ``estimate`` bytes do not fit beside the world: BadInput naming ``option``."""
+    from mass_net import memory
+
+    try:
+        budget.require(estimate, what, advice)
+    except memory.OverBudget as err:
+        raise BadInput(f"{path}: {option}: {err}") from None
+
+
+def _require_records(ev, n_plans, path, *, copies, what):
+    """Refuse recorded frames of ``n_plans`` plans that would not fit (``copies`` of them held at once)."""
+    if ev.record_every is None:
+        return
+    w = ev.world
+    n_records = ev.n_samples // ev.record_every
+    frame = len(w.vehicle.masses) * w.dim * np.dtype(w.dtype).itemsize
+    _require(
+        w.memory_budget,
+        copies * n_plans * n_records * frame,
+        f"{what}: {n_plans:,} plans x {n_records:,} frames of {len(w.vehicle.masses)} masses",
+        "--record-every",
+        "raise --record-every or run fewer plans",
+        path,
+    )
 
 
 def placements_from_args(args, scn):
@@ -190,13 +247,6 @@ def _fingerprint(scn, placements, record_every):
     h.update(np.ascontiguousarray(placements, np.float64).tobytes())
     h.update(f"{record_every}".encode())
     return h.hexdigest()[:16]
-
-
-def _memory_limit():
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return 8 * 2**30
 
 
 def _flat_row(plan):
@@ -246,6 +296,7 @@ def cmd_evaluate(args):
     from planning.evaluate import Evaluator
     from planning.metrics import summarize
 
+    budget = memory_budget(args)
     path = _scenario_path(args.scenario)
     scn = _load_scenario(args.scenario)
     placements = placements_from_args(args, scn)
@@ -258,16 +309,14 @@ def cmd_evaluate(args):
     record_every = args.record_every if args.trajectories else None
     if args.trajectories and record_every is None:
         record_every = 0.1
-    world = _world(scn, path)
+    world = make_world(scn, path, budget)
     n = placements.shape[0]
     ev = Evaluator(world, batch_size=min(args.batch_size, n), record_every=record_every)
-    need = ev.memory_estimate()
-    if need > 0.5 * _memory_limit():
-        raise BadInput(
-            f"a chunk of {ev.batch_size} plans would hold about {need / 2**30:.1f} GiB "
-            f"(half this machine's memory is {0.5 * _memory_limit() / 2**30:.1f} GiB); "
-            "lower --batch-size or raise --record-every"
-        )
+    advice = "lower --batch-size" + (" or raise --record-every" if record_every else "")
+    chunk = f"a chunk of {ev.batch_size:,} plans ({ev.lanes:,} rollouts)"
+    _require(world.memory_budget, ev.memory_estimate(), chunk, "--batch-size", advice, path)
+    # --trajectories: at the end the chunks are read back, concatenated and compressed (at most their size)
+    _require_records(ev, n, path, copies=3, what="--trajectories")
     fingerprint = _fingerprint(scn, placements, record_every)
     plans = []
     out = Path(args.out) if args.out else None
@@ -349,9 +398,10 @@ def cmd_evaluate(args):
 
 
 def cmd_check(args):
+    budget = memory_budget(args)
     path = _scenario_path(args.scenario)
     scn = _load_scenario(args.scenario)
-    world = _world(scn, path)
+    world = make_world(scn, path, budget)
     print(f"{path}: valid (schema {scn.schema})")
     print(world.describe())
     return EXIT_OK
@@ -361,11 +411,20 @@ def cmd_render(args):
     from planning import render
     from planning.evaluate import Evaluator
 
+    budget = memory_budget(args)
     path = _scenario_path(args.scenario)
     scn = _load_scenario(args.scenario)
     placements = placements_from_args(args, scn)
-    world = _world(scn, path)
+    if args.batch_size < 1:
+        raise BadInput(f"--batch-size must be at least 1, got {args.batch_size}")
+    if not args.record_every > 0:
+        raise BadInput(f"--record-every must be positive, got {args.record_every}")
+    world = make_world(scn, path, budget)
     ev = Evaluator(world, batch_size=min(args.batch_size, placements.shape[0]), record_every=args.record_every)
+    chunk = f"a chunk of {ev.batch_size:,} plans ({ev.lanes:,} rollouts)"
+    _require(world.memory_budget, ev.memory_estimate(), chunk, "--batch-size", "lower --batch-size", path)
+    # every plan's frames are kept for the drawing, each copied once out of its chunk
+    _require_records(ev, placements.shape[0], path, copies=2, what="the frames to draw")
     metrics, records = ev.evaluate(placements)
     try:
         written = render.render(world, args.out, metrics=metrics, records=records, placements=placements)
@@ -381,6 +440,7 @@ def cmd_tune(args):
     from planning import scenario as scenario_lib
     from planning import tune as tune_lib
 
+    budget = memory_budget(args)
     path = _scenario_path(args.scenario)
     scn = _load_scenario(args.scenario)
     if args.starts is not None and args.starts < 1:
@@ -408,6 +468,7 @@ def cmd_tune(args):
             initial=initial,
             progress=progress,
             stop_on_success=args.until_success,
+            memory_budget=budget,
         )
     except ValueError as err:
         raise BadInput(f"{path}: {err}") from None
@@ -467,9 +528,11 @@ def build_parser():
     ev.add_argument("--record-every", type=float, metavar="S", help="seconds between recorded frames (default 0.1)")
     ev.add_argument("--resume", action="store_true", help="continue an interrupted run from --out")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_memory_option(ev)
     ev.set_defaults(func=cmd_evaluate)
     ck = sub.add_parser("check", help="validate a scenario and describe its world")
     ck.add_argument("scenario")
+    add_memory_option(ck)
     ck.set_defaults(func=cmd_check)
     tn = sub.add_parser("tune", help="tune the target placements until the vehicle passes")
     tn.add_argument("scenario", nargs="?", help=f"scenario TOML (default: the embedded {DEFAULT_SCENARIO})")
@@ -483,12 +546,14 @@ def build_parser():
     tn.add_argument("--plot", metavar="FILE", help="convergence plot (PNG): loss and success rate against rollouts")
     tn.add_argument("--until-success", action="store_true", help="stop at the first passing iterate")
     tn.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_memory_option(tn)
     tn.set_defaults(func=cmd_tune)
     rd = sub.add_parser("render", help="draw the world and its rollouts (PNG, GIF or MP4)")
     rd.add_argument("scenario", nargs="?")
     _placement_options(rd)
     rd.add_argument("--out", required=True, metavar="FILE", help=".png, .pdf, .svg, .gif or .mp4")
     rd.add_argument("--record-every", type=float, default=0.1, metavar="S", help="seconds between frames")
+    add_memory_option(rd)
     rd.set_defaults(func=cmd_render)
     from planning import haptics_cli
 

@@ -33,7 +33,17 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.cli import EXIT_OK, BadInput, _json_clean, _load_scenario, _scenario_path, _world, atomic_write
+from planning.cli import (
+    EXIT_OK,
+    BadInput,
+    _json_clean,
+    _load_scenario,
+    _scenario_path,
+    add_memory_option,
+    atomic_write,
+    make_world,
+    memory_budget,
+)
 
 __all__ = ["add_parser", "load_gesture"]
 
@@ -261,7 +271,7 @@ def cmd_teleop(args):
         raise BadInput(f"--duration must be > 0, got {args.duration}")
     if not args.speed > 0:
         raise BadInput(f"--speed must be > 0, got {args.speed}")
-    world = _world(scn, path)
+    world = make_world(scn, path, memory_budget(args))
     workspace, coupling = _teleop_setup(args, world, config)
     if args.gesture:
         gesture = load_gesture(args.gesture, workspace)
@@ -405,7 +415,7 @@ def cmd_tune_gains(args):
         raise BadInput(f"--iters must be at least 1, got {args.iters}")
     if not 0 < args.margin < 1:
         raise BadInput(f"--margin must be in (0, 1), got {args.margin}")
-    world = _world(scn, path)
+    world = make_world(scn, path, memory_budget(args))
     workspace, coupling = _teleop_setup(args, world, config)
     try:
         tele, hands, gesture = tuning_problem(
@@ -537,6 +547,7 @@ def add_parser(sub):
     tp.add_argument("--device", metavar="FILE", help="device TOML (default: a 2-D stick at 1 kHz)")
     tp.add_argument("--duration", type=float, metavar="S", help="seconds (default: the scenario's)")
     tp.add_argument("--out", default="teleop", metavar="DIR", help="output folder (default ./teleop)")
+    add_memory_option(tp)
     tp.set_defaults(func=cmd_teleop)
     tg = hsub.add_parser("tune-gains", help="coupling gains by gradient, transparent and passive")
     tg.add_argument("scenario", nargs="?", help="scenario TOML (its targets' law is the world felt)")
@@ -548,4 +559,5 @@ def add_parser(sub):
     tg.add_argument("--out", metavar="FILE", help="device TOML with the tuned [coupling]")
     tg.add_argument("--report", metavar="FILE", help="JSON report with the history")
     tg.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_memory_option(tg)
     tg.set_defaults(func=cmd_tune_gains)

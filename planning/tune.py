@@ -84,13 +84,15 @@ class Objective:
       scenario: the :class:`~planning.scenario.Scenario` (its ``[tune]`` weights).
       batch: placements per call (static).
       checkpoint: rematerialise each sample of steps in the gradient.
+      memory_budget: of both worlds (:func:`~planning.world.build_world`).
     """
 
-    def __init__(self, scenario, batch, *, checkpoint=True):
+    def __init__(self, scenario, batch, *, checkpoint=True, memory_budget=None):
         self.scenario = scenario
         self.batch = int(batch)
-        self.world = build_world(scenario, smooth=True)
-        self.exact = Evaluator(build_world(scenario), batch_size=self.batch)
+        self.world = build_world(scenario, smooth=True, memory_budget=memory_budget)
+        # the exact world is built beside the smooth one: under the same budget, less what that holds
+        self.exact = Evaluator(build_world(scenario, memory_budget=self.world.memory_budget), batch_size=self.batch)
         sim = scenario.sim
         self.n_samples = max(1, sim.steps // sim.sample_steps)
         self.checkpoint = bool(checkpoint)
@@ -281,7 +283,16 @@ def _cem(objective, tracker, mean, std, iters, rng, elite_fraction=0.2, first_it
 
 
 def tune(
-    scenario, *, method=None, starts=None, iters=None, seed=None, initial=None, progress=None, stop_on_success=False
+    scenario,
+    *,
+    method=None,
+    starts=None,
+    iters=None,
+    seed=None,
+    initial=None,
+    progress=None,
+    stop_on_success=False,
+    memory_budget=None,
 ) -> TuneResult:
     """Tune the target placements of ``scenario``.
 
@@ -294,6 +305,8 @@ def tune(
       initial: ``(n_subgoals, 2)`` where to start (default: the scenario's placements).
       progress: ``progress(entry)`` after every iteration (``entry``: a history dict).
       stop_on_success: stop at the first iterate that the exact laws judge a success.
+      memory_budget: a :class:`~mass_net.memory.Budget`, bytes, or ``None``
+        (half this machine's memory) for the worlds (their terrain and contact tables).
     """
     cfg = scenario.tune
     method = method or cfg.method
@@ -305,7 +318,7 @@ def tune(
     if starts < 1 or iters < 1:
         raise ValueError(f"starts and iters must be positive, got {starts} and {iters}")
     rng = np.random.default_rng(seed)
-    objective = Objective(scenario, starts)
+    objective = Objective(scenario, starts, memory_budget=memory_budget)
     tracker = _Tracker(objective, progress, stop_on_success)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     rejected = 0

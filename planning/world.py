@@ -7,10 +7,16 @@ and their contact hook (3-D), the generalized obstacles Phi(T ⊕ C), the target
 law, and the vehicle's start state (settled onto the terrain in 3-D). The
 world is static configuration: one compiled program per world and batch
 size serves every placement of targets.
+
+Refused at build time, with the key to change and the numbers
+(:class:`WorldError`): a terrain or contact grid whose estimated memory does
+not fit in the memory budget (:mod:`mass_net.memory`; estimated before
+anything is allocated), and an unstable time step.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 
@@ -18,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net import NetworkBuilder, contacts, integrate, stability, vehicles
+from mass_net import NetworkBuilder, contacts, integrate, memory, stability, vehicles
 from mass_net import terrain as terrain_lib
 from planning.obstacles import GeneralizedObstacles, border_balls
 from planning.targets import TargetLaw
@@ -74,6 +80,8 @@ class World:
       hull: indices of the vehicle's hull masses (radius > 0), which obstacles and the channel act on.
       hull_radii: their radii (m).
       smooth: the smooth laws and soft switching (for gradients).
+      memory_budget: the :class:`~mass_net.memory.Budget` it was built under, ``held``
+        the bytes of its terrain and contact tables (what a chunk of plans is checked beside).
     """
 
     scenario: object
@@ -90,6 +98,7 @@ class World:
     hull: np.ndarray
     hull_radii: np.ndarray
     smooth: bool
+    memory_budget: memory.Budget
 
     @property
     def dt(self) -> float:
@@ -122,6 +131,9 @@ class World:
             + (f", {self.obstacles.grid.capacity} candidates per hull ball" if self.obstacles.grid else "")
         )
         lines.append(f"targets: {self.targets.n_subgoals} subgoals")
+        b = self.memory_budget
+        held = f"terrain and contact tables {memory.format_bytes(b.held)} of " if self.terrain is not None else ""
+        lines.append(f"memory: {held}the budget {memory.format_bytes(b.limit)} ({b.source})")
         lines.append(self.report.describe())
         return "\n".join(lines)
 
@@ -142,8 +154,25 @@ def _channel_box(scenario):
     return lo, hi
 
 
-def make_terrain(scenario, wheel_radius) -> terrain_lib.Terrain:
-    """The terrain's balls for a 3-D scenario (its ``[terrain]`` table)."""
+@contextlib.contextmanager
+def _refused(key, advice):
+    """An allocation refused by the memory budget becomes a :class:`WorldError` naming ``key`` and ``advice``."""
+    try:
+        yield
+    except memory.OverBudget as err:
+        raise WorldError(key, err.describe(advice)) from None
+
+
+def make_terrain(scenario, wheel_radius, *, memory_budget=None) -> terrain_lib.Terrain:
+    """The terrain's balls for a 3-D scenario (its ``[terrain]`` table).
+
+    Every stage is estimated before it allocates (:mod:`mass_net.memory`):
+    the surface (a generator's grids, or a file's), the spectrum that chooses
+    the ball radius, the balls. One over ``memory_budget`` (a Budget, bytes,
+    ``None``: half this machine's memory) raises :class:`WorldError` naming
+    the key to change (``terrain.size``, ``terrain.file``, ``terrain.ball_radius``).
+    """
+    budget = memory.as_budget(memory_budget)
     cfg = scenario.terrain
     law = terrain_lib.GroundLaw(
         stiffness=cfg.stiffness,
@@ -157,32 +186,52 @@ def make_terrain(scenario, wheel_radius) -> terrain_lib.Terrain:
     if origin is None and cfg.source in ("plane", "hills", "rocks"):
         lo, hi = _channel_box(scenario)
         origin = tuple(0.5 * (lo + hi) - 0.5 * np.asarray(size))
-    if cfg.source == "plane":
-        surface = terrain_lib.plane(size, spacing=cfg.spacing or 0.5, height=cfg.height, origin=origin)
-    elif cfg.source == "hills":
-        surface = terrain_lib.hills(
-            size, cfg.height, seed=cfg.seed, n_bumps=cfg.n_bumps, spacing=cfg.spacing, origin=origin
-        )
-    elif cfg.source == "rocks":
-        surface = terrain_lib.rocks(
-            size,
-            n_rocks=cfg.n_rocks,
-            seed=cfg.seed,
-            radius_range=tuple(cfg.rock_radius),
-            base_height=cfg.height,
-            spacing=cfg.spacing,
-            origin=origin,
-        )
-    elif cfg.source == "heightfield":
-        surface = terrain_lib.load_heightfield(cfg.file, spacing=cfg.spacing)
-    elif cfg.source == "mesh":
-        surface = terrain_lib.from_mesh(cfg.file)
-    else:  # the scenario validator lists the sources
-        raise WorldError("terrain.source", f"unknown terrain source {cfg.source!r}")
-    kwargs = dict(radius=cfg.ball_radius, wheel_radius=wheel_radius, law=law)
-    if cfg.meshing == "dynamic":
-        return terrain_lib.ball_mesh(surface, seed=cfg.seed, **kwargs)
-    return terrain_lib.place_on_heightfield(surface, **kwargs)
+    if cfg.source in ("plane", "hills", "rocks"):
+        key, advice = "terrain.size", "use a smaller terrain.size or a larger terrain.spacing"
+    else:
+        key, advice = "terrain.file", "use a smaller or coarser terrain.file"
+    with _refused(key, advice):
+        if cfg.source == "plane":
+            surface = terrain_lib.plane(
+                size, spacing=cfg.spacing or 0.5, height=cfg.height, origin=origin, memory_budget=budget
+            )
+        elif cfg.source == "hills":
+            surface = terrain_lib.hills(
+                size,
+                cfg.height,
+                seed=cfg.seed,
+                n_bumps=cfg.n_bumps,
+                spacing=cfg.spacing,
+                origin=origin,
+                memory_budget=budget,
+            )
+        elif cfg.source == "rocks":
+            surface = terrain_lib.rocks(
+                size,
+                n_rocks=cfg.n_rocks,
+                seed=cfg.seed,
+                radius_range=tuple(cfg.rock_radius),
+                base_height=cfg.height,
+                spacing=cfg.spacing,
+                origin=origin,
+                memory_budget=budget,
+            )
+        elif cfg.source == "heightfield":
+            surface = terrain_lib.load_heightfield(cfg.file, spacing=cfg.spacing, memory_budget=budget)
+        elif cfg.source == "mesh":
+            surface = terrain_lib.from_mesh(cfg.file, memory_budget=budget)
+        else:  # the scenario validator lists the sources
+            raise WorldError("terrain.source", f"unknown terrain source {cfg.source!r}")
+    budget = budget.holding(surface.nbytes)
+    radius = cfg.ball_radius
+    if radius is None:
+        with _refused("terrain.ball_radius", f"set terrain.ball_radius (then no spectrum is computed), or {advice}"):
+            radius = terrain_lib.choose_ball_radius(surface, wheel_radius, memory_budget=budget)
+    kwargs = dict(radius=radius, wheel_radius=wheel_radius, law=law, memory_budget=budget)
+    with _refused("terrain.ball_radius", f"use a larger terrain.ball_radius, or {advice}"):
+        if cfg.meshing == "dynamic":
+            return terrain_lib.ball_mesh(surface, seed=cfg.seed, **kwargs)
+        return terrain_lib.place_on_heightfield(surface, **kwargs)
 
 
 def _rocks(scenario, surface):
@@ -214,19 +263,23 @@ def _start_height(vehicle, positions, surface, start):
     return float(np.max(ground - bottoms)) + _SETTLE_LIFT
 
 
-def build_world(scenario, *, smooth=False, settle=True) -> World:
+def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> World:
     """The :class:`World` of a scenario.
 
     Args:
       scenario: a validated :class:`~planning.scenario.Scenario`.
       smooth: smooth laws and soft target switching (tuning); evaluation uses the exact ones.
       settle: in 3-D, let the vehicle settle onto the terrain for ``sim.settle`` seconds first.
+      memory_budget: a :class:`~mass_net.memory.Budget`, bytes, or ``None``
+        (half this machine's memory) for the terrain and the contact grid,
+        each estimated before it is allocated.
 
     Raises:
-      WorldError: the time step is unstable for this world, the terrain would
-        not fit in memory, or the vehicle is not over the terrain; the message
-        names the key and the numbers.
+      WorldError: the terrain or its contact tables would not fit in the
+        memory budget, the vehicle is not over the terrain, or the time step
+        is unstable for this world; the message names the key and the numbers.
     """
+    budget = memory.as_budget(memory_budget)
     dtype = _dtype(scenario.sim.precision)
     dim = scenario.dim
     kind = scenario.vehicle.kind
@@ -239,9 +292,12 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         (x, y), heading = scenario.vehicle.start, scenario.vehicle.heading
         probe = vehicles.build(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
         try:
-            terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)))
+            terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)), memory_budget=budget)
+        except WorldError:
+            raise
         except (ValueError, MemoryError) as err:
             raise WorldError("terrain", str(err)) from None
+        budget = budget.holding(terrain.nbytes)
         z0 = _start_height(probe, probe_builder.positions(), terrain.surface, (x, y))
         start = (x, y, z0)
     else:
@@ -271,12 +327,22 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
     k_extra, z_extra = obstacles.stability_terms(net.n_masses)
     contact = None
     if dim == 3:
+        advice = "use a larger terrain.ball_radius (the grid's cells are half of it) or a smaller terrain"
         try:
-            contact = contacts.terrain_contact(
-                terrain, vehicle, obstacles=_rocks(scenario, terrain.surface), smooth=smooth, gravity=GRAVITY
-            )
+            with _refused("terrain.ball_radius", advice):
+                contact = contacts.terrain_contact(
+                    terrain,
+                    vehicle,
+                    obstacles=_rocks(scenario, terrain.surface),
+                    smooth=smooth,
+                    gravity=GRAVITY,
+                    memory_budget=budget,
+                )
+        except WorldError:
+            raise
         except ValueError as err:
             raise WorldError("terrain", str(err)) from None
+        budget = budget.holding(contact.grid.nbytes + contact.table_bytes)
         hooks.insert(0, contact)
         k, z = contact.stability_terms(net.n_masses)
         k_extra, z_extra = k_extra + k, z_extra + z
@@ -318,6 +384,7 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         hull=hull,
         hull_radii=radii[hull],
         smooth=smooth,
+        memory_budget=budget,
     )
 
 
