@@ -73,7 +73,8 @@ Top level (required unless a default is given):
 
 * ``kind``: ``"train"`` (dim 2), ``"rover6"``, ``"rigid6"`` or ``"tracked"`` (dim 3).
 * ``start``: ``[x, y]`` (m) of the vehicle's reference point; it must lie
-  within ``channel.half_width`` of the channel centerline.
+  within ``channel.half_width`` of the channel centerline, and the world
+  builder then checks every part of the vehicle (:func:`planning.world.check_start`).
 * ``heading = 0.0``: rad, about z, from the x axis.
 * ``tip_over_deg = 45.0``: tilt (degrees) counted as tipping over, in (0, 180].
 * any other key is a parameter of the kind's spec dataclass in

@@ -9,9 +9,11 @@ world is static configuration: one compiled program per world and batch
 size serves every placement of targets.
 
 Refused at build time, with the key to change and the numbers
-(:class:`WorldError`): a terrain or contact grid whose estimated memory does
-not fit in the memory budget (:mod:`mass_net.memory`; estimated before
-anything is allocated), and an unstable time step.
+(:class:`WorldError`): a start pose with any part of the vehicle outside the
+channel or within an obstacle's contact distance (:func:`check_start`), a
+terrain or contact grid whose estimated memory does not fit in the memory
+budget (:mod:`mass_net.memory`; estimated before anything is allocated), and
+an unstable time step.
 """
 
 from __future__ import annotations
@@ -26,10 +28,10 @@ import numpy as np
 
 from mass_net import NetworkBuilder, contacts, integrate, memory, stability, vehicles
 from mass_net import terrain as terrain_lib
-from planning.obstacles import GeneralizedObstacles, border_balls
+from planning.obstacles import GeneralizedObstacles, border_balls, polyline_distance_np
 from planning.targets import TargetLaw
 
-__all__ = ["GRAVITY", "World", "WorldError", "build_world", "make_terrain"]
+__all__ = ["GRAVITY", "World", "WorldError", "build_world", "check_start", "make_terrain"]
 
 GRAVITY = 9.81  # m/s^2
 _SETTLE_LIFT = 0.005  # m: the wheels start this far above the highest ground under them
@@ -252,6 +254,70 @@ def _rocks(scenario, surface):
     return np.asarray(centers), np.asarray(radii)
 
 
+def check_start(scenario, vehicle, positions, radii) -> None:
+    """Refuse a start pose with a part of the vehicle outside the channel or too close to an obstacle.
+
+    Every mass ``i`` of the vehicle, centre ``p_i`` (its ``(x, y)``) and radius
+    ``r_i`` (0 for a point mass), must lie in the channel, ``d(p_i, C) + r_i <=
+    half_width`` with ``d`` the distance to the centerline (so the metrics'
+    ``max_channel_excursion`` is 0 at the start), and outside every real
+    obstacle's contact distance, ``|p_i - c_j| >= R_j + r_i + safety_distance``
+    (where the generalized obstacle starts to push). Otherwise every plan of
+    the scenario fails at its first sample.
+
+    Args:
+      scenario: the :class:`~planning.scenario.Scenario`.
+      vehicle: the :class:`~mass_net.vehicles.Vehicle` built at the start pose.
+      positions: ``(n_masses, dim)`` the network's positions at the start (m).
+      radii: ``(n_masses,)`` the network's radii (m).
+
+    Raises:
+      WorldError: keyed ``vehicle.start``, naming the part (its name and mass
+        index), its distance, and the keys that move it or the channel.
+    """
+    masses = np.asarray(vehicle.masses)
+    xy = np.asarray(positions, np.float64)[masses, :2]
+    r = np.asarray(radii, np.float64)[masses]
+    ch = scenario.channel
+    v = scenario.vehicle
+    pose = f"vehicle.start = [{v.start[0]:g}, {v.start[1]:g}], vehicle.heading = {v.heading:g} rad"
+    tol = 1e-9 * max(1.0, ch.half_width)
+
+    def part(k):
+        name = vehicles.part_name(vehicle, masses[k])
+        return name[:-1] + f", radius {r[k]:g} m)" if r[k] > 0 and name.endswith(")") else name
+
+    excursion = polyline_distance_np(xy, ch.centerline) + r - ch.half_width
+    out = np.flatnonzero(excursion > tol)
+    if out.size:
+        k = int(out[np.argmax(excursion[out])])
+        raise WorldError(
+            "vehicle.start",
+            f"the vehicle starts outside the channel: its {part(k)} is {excursion[k]:.3f} m beyond "
+            f"channel.half_width = {ch.half_width:g} m (its centre is {excursion[k] - r[k] + ch.half_width:.3f} m from "
+            f"channel.centerline; {out.size} of its {masses.size} masses outside, {pose}); move vehicle.start "
+            "or turn vehicle.heading into the channel, or widen channel.half_width or extend channel.centerline",
+        )
+    if not scenario.obstacles:
+        return
+    centers = np.asarray([o.center for o in scenario.obstacles], np.float64)
+    big = np.asarray([o.radius for o in scenario.obstacles], np.float64)
+    distance = np.linalg.norm(xy[:, None, :] - centers[None], axis=-1)  # (n_masses, n_obstacles)
+    reach = big[None] + r[:, None] + ch.safety_distance
+    overlap = reach - distance
+    if np.any(overlap > tol):
+        k, j = np.unravel_index(int(np.argmax(overlap)), overlap.shape)
+        n = int(np.sum(np.any(overlap > tol, axis=1)))
+        raise WorldError(
+            "vehicle.start",
+            f"the vehicle starts inside the contact distance of obstacles[{j}]: its {part(k)} is "
+            f"{distance[k, j]:.3f} m from the obstacle's centre [{centers[j, 0]:g}, {centers[j, 1]:g}], within "
+            f"{reach[k, j]:.3f} m (obstacles[{j}].radius {big[j]:g} m + the part's radius {r[k]:g} m + "
+            f"channel.safety_distance {ch.safety_distance:g} m; {n} of its {masses.size} masses within, {pose}); "
+            f"move vehicle.start or turn vehicle.heading, or move obstacles[{j}]",
+        )
+
+
 def _start_height(vehicle, positions, surface, start):
     """Lift (m) that puts the wheels of ``vehicle``, built at ``positions`` at z = 0, just above the ground."""
     wheels = positions[vehicle.wheels]
@@ -275,9 +341,11 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         each estimated before it is allocated.
 
     Raises:
-      WorldError: the terrain or its contact tables would not fit in the
-        memory budget, the vehicle is not over the terrain, or the time step
-        is unstable for this world; the message names the key and the numbers.
+      WorldError: the start pose leaves the channel or touches an obstacle
+        (:func:`check_start`), the terrain or its contact tables would not
+        fit in the memory budget, the vehicle is not over the terrain, or the
+        time step is unstable for this world; the message names the key and
+        the numbers.
     """
     budget = memory.as_budget(memory_budget)
     dtype = _dtype(scenario.sim.precision)
@@ -291,6 +359,7 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         probe_builder = NetworkBuilder(3)
         (x, y), heading = scenario.vehicle.start, scenario.vehicle.heading
         probe = vehicles.build(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
+        check_start(scenario, probe, probe_builder.positions(), probe_builder.radii())  # before the terrain is built
         try:
             terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)), memory_budget=budget)
         except WorldError:
@@ -303,6 +372,8 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
     else:
         start = tuple(scenario.vehicle.start)
     vehicle = vehicles.build(kind, b, spec, start=start, heading=scenario.vehicle.heading)
+    if dim == 2:
+        check_start(scenario, vehicle, b.positions(), b.radii())
     net = b.build()
     radii = np.asarray(net.params.radius, np.float64)
     hull = np.asarray([i for i in vehicle.masses if radii[i] > 0], np.int32)
