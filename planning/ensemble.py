@@ -88,6 +88,14 @@ class Ensemble:
         box = None
         if u.terrain_height is not None:
             box = _terrain_box(world)
+            rows, cols, _ = uncertainty_lib.relief_grid_shape(u.terrain_height, *box)
+            # each relief: its padded noise, two filtered copies and the kept grid, float64
+            need = int(n) * rows * cols * 8 * 4
+            try:
+                advice = "raise uncertainty.terrain_height.correlation_length"
+                world.memory_budget.require(need, f"{int(n)} reliefs of {rows} x {cols} points", advice)
+            except ValueError as err:
+                raise WorldError("uncertainty.terrain_height", str(err)) from None
         try:
             samples = uncertainty_lib.sample(u, int(n), int(seed), terrain_box=box)
         except ValueError as err:

@@ -98,15 +98,25 @@ class Objective:
         scenario's ``[uncertainty]`` table; the loss of a placement is then its mean over them.
       ensemble_seed: the seed of those worlds.
       min_success_probability: with an ensemble, the probability an iterate needs to succeed.
+      memory_budget: of both worlds (:func:`~planning.world.build_world`).
     """
 
     def __init__(
-        self, scenario, batch, *, checkpoint=True, ensemble=None, ensemble_seed=0, min_success_probability=0.9
+        self,
+        scenario,
+        batch,
+        *,
+        checkpoint=True,
+        ensemble=None,
+        ensemble_seed=0,
+        min_success_probability=0.9,
+        memory_budget=None,
     ):
         self.scenario = scenario
         self.batch = int(batch)
-        self.world = build_world(scenario, smooth=True)
-        exact_world = build_world(scenario)
+        self.world = build_world(scenario, smooth=True, memory_budget=memory_budget)
+        # the exact world is built beside the smooth one: under the same budget, less what that holds
+        exact_world = build_world(scenario, memory_budget=self.world.memory_budget)
         self.ensemble = self.exact_ensemble = None
         self.n_worlds = 1
         if ensemble is not None:
@@ -343,6 +353,7 @@ def tune(
     ensemble=None,
     ensemble_seed=0,
     min_success_probability=0.9,
+    memory_budget=None,
 ) -> TuneResult:
     """Tune the target placements of ``scenario``.
 
@@ -359,6 +370,8 @@ def tune(
       ensemble: tune over this many worlds sampled from the ``[uncertainty]`` table (robust tuning), or ``None``.
       ensemble_seed: the seed of those worlds (the same worlds for the whole run).
       min_success_probability: with an ensemble, the probability an iterate needs to count as a success.
+      memory_budget: a :class:`~mass_net.memory.Budget`, bytes, or ``None``
+        (half this machine's memory) for the worlds (their terrain and contact tables).
     """
     cfg = scenario.tune
     method = method or cfg.method
@@ -371,7 +384,7 @@ def tune(
         raise ValueError(f"starts and iters must be positive, got {starts} and {iters}")
     rng = np.random.default_rng(seed)
     robust = dict(ensemble=ensemble, ensemble_seed=ensemble_seed, min_success_probability=min_success_probability)
-    objective = Objective(scenario, starts, **robust)
+    objective = Objective(scenario, starts, memory_budget=memory_budget, **robust)
     tracker = _Tracker(objective, progress, stop_on_success)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     rejected = 0

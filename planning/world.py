@@ -7,10 +7,18 @@ and their contact hook (3-D), the generalized obstacles Phi(T ⊕ C), the target
 law, and the vehicle's start state (settled onto the terrain in 3-D). The
 world is static configuration: one compiled program per world and batch
 size serves every placement of targets.
+
+Refused at build time, with the key to change and the numbers
+(:class:`WorldError`): a start pose with any part of the vehicle outside the
+channel or within an obstacle's contact distance (:func:`check_start`), a
+terrain or contact grid whose estimated memory does not fit in the memory
+budget (:mod:`mass_net.memory`; estimated before anything is allocated), and
+an unstable time step.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 
@@ -18,12 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net import NetworkBuilder, contacts, integrate, stability, vehicles
+from mass_net import NetworkBuilder, contacts, integrate, memory, stability, vehicles
 from mass_net import terrain as terrain_lib
-from planning.obstacles import GeneralizedObstacles, border_balls
+from planning.obstacles import GeneralizedObstacles, border_balls, polyline_distance_np
 from planning.targets import TargetLaw
 
-__all__ = ["GRAVITY", "World", "WorldError", "build_world", "make_terrain"]
+__all__ = ["GRAVITY", "World", "WorldError", "build_world", "check_start", "make_terrain"]
 
 GRAVITY = 9.81  # m/s^2
 _SETTLE_LIFT = 0.005  # m: the wheels start this far above the highest ground under them
@@ -57,6 +65,8 @@ class World:
       hull: indices of the vehicle's hull masses (radius > 0), which obstacles and the channel act on.
       hull_radii: their radii (m).
       smooth: the smooth laws and soft switching (for gradients).
+      memory_budget: the :class:`~mass_net.memory.Budget` it was built under, ``held``
+        the bytes of its terrain and contact tables (what a chunk of plans is checked beside).
     """
 
     scenario: object
@@ -73,6 +83,7 @@ class World:
     hull: np.ndarray
     hull_radii: np.ndarray
     smooth: bool
+    memory_budget: memory.Budget
 
     @property
     def dt(self) -> float:
@@ -105,6 +116,9 @@ class World:
             + (f", {self.obstacles.grid.capacity} candidates per hull ball" if self.obstacles.grid else "")
         )
         lines.append(f"targets: {self.targets.n_subgoals} subgoals")
+        b = self.memory_budget
+        held = f"terrain and contact tables {memory.format_bytes(b.held)} of " if self.terrain is not None else ""
+        lines.append(f"memory: {held}the budget {memory.format_bytes(b.limit)} ({b.source})")
         lines.append(self.report.describe())
         return "\n".join(lines)
 
@@ -125,8 +139,25 @@ def _channel_box(scenario):
     return lo, hi
 
 
-def make_terrain(scenario, wheel_radius) -> terrain_lib.Terrain:
-    """The terrain's balls for a 3-D scenario (its ``[terrain]`` table)."""
+@contextlib.contextmanager
+def _refused(key, advice):
+    """An allocation refused by the memory budget becomes a :class:`WorldError` naming ``key`` and ``advice``."""
+    try:
+        yield
+    except memory.OverBudget as err:
+        raise WorldError(key, err.describe(advice)) from None
+
+
+def make_terrain(scenario, wheel_radius, *, memory_budget=None) -> terrain_lib.Terrain:
+    """The terrain's balls for a 3-D scenario (its ``[terrain]`` table).
+
+    Every stage is estimated before it allocates (:mod:`mass_net.memory`):
+    the surface (a generator's grids, or a file's), the spectrum that chooses
+    the ball radius, the balls. One over ``memory_budget`` (a Budget, bytes,
+    ``None``: half this machine's memory) raises :class:`WorldError` naming
+    the key to change (``terrain.size``, ``terrain.file``, ``terrain.ball_radius``).
+    """
+    budget = memory.as_budget(memory_budget)
     cfg = scenario.terrain
     law = terrain_lib.GroundLaw(
         stiffness=cfg.stiffness,
@@ -140,32 +171,52 @@ def make_terrain(scenario, wheel_radius) -> terrain_lib.Terrain:
     if origin is None and cfg.source in ("plane", "hills", "rocks"):
         lo, hi = _channel_box(scenario)
         origin = tuple(0.5 * (lo + hi) - 0.5 * np.asarray(size))
-    if cfg.source == "plane":
-        surface = terrain_lib.plane(size, spacing=cfg.spacing or 0.5, height=cfg.height, origin=origin)
-    elif cfg.source == "hills":
-        surface = terrain_lib.hills(
-            size, cfg.height, seed=cfg.seed, n_bumps=cfg.n_bumps, spacing=cfg.spacing, origin=origin
-        )
-    elif cfg.source == "rocks":
-        surface = terrain_lib.rocks(
-            size,
-            n_rocks=cfg.n_rocks,
-            seed=cfg.seed,
-            radius_range=tuple(cfg.rock_radius),
-            base_height=cfg.height,
-            spacing=cfg.spacing,
-            origin=origin,
-        )
-    elif cfg.source == "heightfield":
-        surface = terrain_lib.load_heightfield(cfg.file, spacing=cfg.spacing)
-    elif cfg.source == "mesh":
-        surface = terrain_lib.from_mesh(cfg.file)
-    else:  # the scenario validator lists the sources
-        raise WorldError("terrain.source", f"unknown terrain source {cfg.source!r}")
-    kwargs = dict(radius=cfg.ball_radius, wheel_radius=wheel_radius, law=law)
-    if cfg.meshing == "dynamic":
-        return terrain_lib.ball_mesh(surface, seed=cfg.seed, **kwargs)
-    return terrain_lib.place_on_heightfield(surface, **kwargs)
+    if cfg.source in ("plane", "hills", "rocks"):
+        key, advice = "terrain.size", "use a smaller terrain.size or a larger terrain.spacing"
+    else:
+        key, advice = "terrain.file", "use a smaller or coarser terrain.file"
+    with _refused(key, advice):
+        if cfg.source == "plane":
+            surface = terrain_lib.plane(
+                size, spacing=cfg.spacing or 0.5, height=cfg.height, origin=origin, memory_budget=budget
+            )
+        elif cfg.source == "hills":
+            surface = terrain_lib.hills(
+                size,
+                cfg.height,
+                seed=cfg.seed,
+                n_bumps=cfg.n_bumps,
+                spacing=cfg.spacing,
+                origin=origin,
+                memory_budget=budget,
+            )
+        elif cfg.source == "rocks":
+            surface = terrain_lib.rocks(
+                size,
+                n_rocks=cfg.n_rocks,
+                seed=cfg.seed,
+                radius_range=tuple(cfg.rock_radius),
+                base_height=cfg.height,
+                spacing=cfg.spacing,
+                origin=origin,
+                memory_budget=budget,
+            )
+        elif cfg.source == "heightfield":
+            surface = terrain_lib.load_heightfield(cfg.file, spacing=cfg.spacing, memory_budget=budget)
+        elif cfg.source == "mesh":
+            surface = terrain_lib.from_mesh(cfg.file, memory_budget=budget)
+        else:  # the scenario validator lists the sources
+            raise WorldError("terrain.source", f"unknown terrain source {cfg.source!r}")
+    budget = budget.holding(surface.nbytes)
+    radius = cfg.ball_radius
+    if radius is None:
+        with _refused("terrain.ball_radius", f"set terrain.ball_radius (then no spectrum is computed), or {advice}"):
+            radius = terrain_lib.choose_ball_radius(surface, wheel_radius, memory_budget=budget)
+    kwargs = dict(radius=radius, wheel_radius=wheel_radius, law=law, memory_budget=budget)
+    with _refused("terrain.ball_radius", f"use a larger terrain.ball_radius, or {advice}"):
+        if cfg.meshing == "dynamic":
+            return terrain_lib.ball_mesh(surface, seed=cfg.seed, **kwargs)
+        return terrain_lib.place_on_heightfield(surface, **kwargs)
 
 
 def _rocks(scenario, surface):
@@ -186,6 +237,70 @@ def _rocks(scenario, surface):
     return np.asarray(centers), np.asarray(radii)
 
 
+def check_start(scenario, vehicle, positions, radii) -> None:
+    """Refuse a start pose with a part of the vehicle outside the channel or too close to an obstacle.
+
+    Every mass ``i`` of the vehicle, centre ``p_i`` (its ``(x, y)``) and radius
+    ``r_i`` (0 for a point mass), must lie in the channel, ``d(p_i, C) + r_i <=
+    half_width`` with ``d`` the distance to the centerline (so the metrics'
+    ``max_channel_excursion`` is 0 at the start), and outside every real
+    obstacle's contact distance, ``|p_i - c_j| >= R_j + r_i + safety_distance``
+    (where the generalized obstacle starts to push). Otherwise every plan of
+    the scenario fails at its first sample.
+
+    Args:
+      scenario: the :class:`~planning.scenario.Scenario`.
+      vehicle: the :class:`~mass_net.vehicles.Vehicle` built at the start pose.
+      positions: ``(n_masses, dim)`` the network's positions at the start (m).
+      radii: ``(n_masses,)`` the network's radii (m).
+
+    Raises:
+      WorldError: keyed ``vehicle.start``, naming the part (its name and mass
+        index), its distance, and the keys that move it or the channel.
+    """
+    masses = np.asarray(vehicle.masses)
+    xy = np.asarray(positions, np.float64)[masses, :2]
+    r = np.asarray(radii, np.float64)[masses]
+    ch = scenario.channel
+    v = scenario.vehicle
+    pose = f"vehicle.start = [{v.start[0]:g}, {v.start[1]:g}], vehicle.heading = {v.heading:g} rad"
+    tol = 1e-9 * max(1.0, ch.half_width)
+
+    def part(k):
+        name = vehicles.part_name(vehicle, masses[k])
+        return name[:-1] + f", radius {r[k]:g} m)" if r[k] > 0 and name.endswith(")") else name
+
+    excursion = polyline_distance_np(xy, ch.centerline) + r - ch.half_width
+    out = np.flatnonzero(excursion > tol)
+    if out.size:
+        k = int(out[np.argmax(excursion[out])])
+        raise WorldError(
+            "vehicle.start",
+            f"the vehicle starts outside the channel: its {part(k)} is {excursion[k]:.3f} m beyond "
+            f"channel.half_width = {ch.half_width:g} m (its centre is {excursion[k] - r[k] + ch.half_width:.3f} m from "
+            f"channel.centerline; {out.size} of its {masses.size} masses outside, {pose}); move vehicle.start "
+            "or turn vehicle.heading into the channel, or widen channel.half_width or extend channel.centerline",
+        )
+    if not scenario.obstacles:
+        return
+    centers = np.asarray([o.center for o in scenario.obstacles], np.float64)
+    big = np.asarray([o.radius for o in scenario.obstacles], np.float64)
+    distance = np.linalg.norm(xy[:, None, :] - centers[None], axis=-1)  # (n_masses, n_obstacles)
+    reach = big[None] + r[:, None] + ch.safety_distance
+    overlap = reach - distance
+    if np.any(overlap > tol):
+        k, j = np.unravel_index(int(np.argmax(overlap)), overlap.shape)
+        n = int(np.sum(np.any(overlap > tol, axis=1)))
+        raise WorldError(
+            "vehicle.start",
+            f"the vehicle starts inside the contact distance of obstacles[{j}]: its {part(k)} is "
+            f"{distance[k, j]:.3f} m from the obstacle's centre [{centers[j, 0]:g}, {centers[j, 1]:g}], within "
+            f"{reach[k, j]:.3f} m (obstacles[{j}].radius {big[j]:g} m + the part's radius {r[k]:g} m + "
+            f"channel.safety_distance {ch.safety_distance:g} m; {n} of its {masses.size} masses within, {pose}); "
+            f"move vehicle.start or turn vehicle.heading, or move obstacles[{j}]",
+        )
+
+
 def _start_height(vehicle, positions, surface, start):
     """Lift (m) that puts the wheels of ``vehicle``, built at ``positions`` at z = 0, just above the ground."""
     wheels = positions[vehicle.wheels]
@@ -197,19 +312,25 @@ def _start_height(vehicle, positions, surface, start):
     return float(np.max(ground - bottoms)) + _SETTLE_LIFT
 
 
-def build_world(scenario, *, smooth=False, settle=True) -> World:
+def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> World:
     """The :class:`World` of a scenario.
 
     Args:
       scenario: a validated :class:`~planning.scenario.Scenario`.
       smooth: smooth laws and soft target switching (tuning); evaluation uses the exact ones.
       settle: in 3-D, let the vehicle settle onto the terrain for ``sim.settle`` seconds first.
+      memory_budget: a :class:`~mass_net.memory.Budget`, bytes, or ``None``
+        (half this machine's memory) for the terrain and the contact grid,
+        each estimated before it is allocated.
 
     Raises:
-      WorldError: the time step is unstable for this world, the terrain would
-        not fit in memory, or the vehicle is not over the terrain; the message
-        names the key and the numbers.
+      WorldError: the start pose leaves the channel or touches an obstacle
+        (:func:`check_start`), the terrain or its contact tables would not
+        fit in the memory budget, the vehicle is not over the terrain, or the
+        time step is unstable for this world; the message names the key and
+        the numbers.
     """
+    budget = memory.as_budget(memory_budget)
     dtype = _dtype(scenario.sim.precision)
     dim = scenario.dim
     kind = scenario.vehicle.kind
@@ -221,15 +342,21 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         probe_builder = NetworkBuilder(3)
         (x, y), heading = scenario.vehicle.start, scenario.vehicle.heading
         probe = vehicles.build(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
+        check_start(scenario, probe, probe_builder.positions(), probe_builder.radii())  # before the terrain is built
         try:
-            terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)))
+            terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)), memory_budget=budget)
+        except WorldError:
+            raise
         except (ValueError, MemoryError) as err:
             raise WorldError("terrain", str(err)) from None
+        budget = budget.holding(terrain.nbytes)
         z0 = _start_height(probe, probe_builder.positions(), terrain.surface, (x, y))
         start = (x, y, z0)
     else:
         start = tuple(scenario.vehicle.start)
     vehicle = vehicles.build(kind, b, spec, start=start, heading=scenario.vehicle.heading)
+    if dim == 2:
+        check_start(scenario, vehicle, b.positions(), b.radii())
     net = b.build()
     radii = np.asarray(net.params.radius, np.float64)
     hull = np.asarray([i for i in vehicle.masses if radii[i] > 0], np.int32)
@@ -254,12 +381,22 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
     k_extra, z_extra = obstacles.stability_terms(net.n_masses)
     contact = None
     if dim == 3:
+        advice = "use a larger terrain.ball_radius (the grid's cells are half of it) or a smaller terrain"
         try:
-            contact = contacts.terrain_contact(
-                terrain, vehicle, obstacles=_rocks(scenario, terrain.surface), smooth=smooth, gravity=GRAVITY
-            )
+            with _refused("terrain.ball_radius", advice):
+                contact = contacts.terrain_contact(
+                    terrain,
+                    vehicle,
+                    obstacles=_rocks(scenario, terrain.surface),
+                    smooth=smooth,
+                    gravity=GRAVITY,
+                    memory_budget=budget,
+                )
+        except WorldError:
+            raise
         except ValueError as err:
             raise WorldError("terrain", str(err)) from None
+        budget = budget.holding(contact.grid.nbytes + contact.table_bytes)
         hooks.insert(0, contact)
         k, z = contact.stability_terms(net.n_masses)
         k_extra, z_extra = k_extra + k, z_extra + z
@@ -301,6 +438,7 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         hull=hull,
         hull_radii=radii[hull],
         smooth=smooth,
+        memory_budget=budget,
     )
 
 

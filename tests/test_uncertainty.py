@@ -76,8 +76,11 @@ def test_the_table_reads_back_what_it_writes():
     assert again.uncertainty == scn.uncertainty
 
 
-def test_ensemble_without_an_uncertainty_table_is_a_clear_error(capsys):
-    assert cli.main(["evaluate", str(EXAMPLES / "corridor_train.toml"), "--ensemble", "4", "--quiet"]) == 2
+def test_ensemble_without_an_uncertainty_table_is_a_clear_error(tmp_path, capsys):
+    scn = scenario.load(EXAMPLES / "corridor_train.toml")
+    path = tmp_path / "certain.toml"
+    scenario.dump(dataclasses.replace(scn, uncertainty=None), path)
+    assert cli.main(["evaluate", str(path), "--ensemble", "4", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "--ensemble needs an [uncertainty] table" in err and "Traceback" not in err
 
