@@ -595,6 +595,27 @@ def _placement_options(p):
     p.add_argument("--batch-size", type=int, default=256, metavar="B", help="plans per compiled chunk")
 
 
+def _cache_option(p):
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not keep compiled programs on disk (default: kept in $PHYSPLAN_CACHE_DIR or ~/.cache/physplan/jax)",
+    )
+
+
+def cmd_cache(args):
+    from mass_net.memory import format_bytes
+    from planning import cache
+
+    if args.action == "clear":
+        gone = cache.clear()
+        print(f"removed {gone['entries']} compiled programs ({format_bytes(gone['bytes'])}) from {gone['folder']}")
+    else:
+        now = cache.info()
+        print(f"{now['folder']}: {now['entries']} compiled programs, {format_bytes(now['bytes'])}")
+    return EXIT_OK
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="physplan",
@@ -672,9 +693,15 @@ def build_parser():
     rd.add_argument("--record-every", type=float, default=0.1, metavar="S", help="seconds between frames")
     add_memory_option(rd)
     rd.set_defaults(func=cmd_render)
+    ca = sub.add_parser("cache", help="the folder of compiled programs: info or clear")
+    ca.add_argument("action", choices=["info", "clear"])
+    ca.set_defaults(func=cmd_cache, no_cache=True)
     from planning import haptics_cli
 
     haptics_cli.add_parser(sub)
+    for name, command in sub.choices.items():
+        if name != "cache":
+            _cache_option(command)
     return parser
 
 
@@ -683,6 +710,10 @@ def main(argv=None) -> int:
 
     parallel.use_host_cores()
     args = build_parser().parse_args(argv)
+    if not getattr(args, "no_cache", False):
+        from planning import cache
+
+        cache.enable()
     try:
         return args.func(args)
     except BadInput as err:

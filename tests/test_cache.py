@@ -1,0 +1,68 @@
+"""The persistent compilation cache: a second process loads the first one's programs; cache info and clear."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from planning import cache, cli, scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+
+
+_COUNTING = """
+import sys
+from jax import monitoring
+from planning import cli
+hits = []
+monitoring.register_event_listener(lambda name, **kw: hits.append(name) if name.endswith("cache_hits") else None)
+status = cli.main(sys.argv[1:])
+print(f"cache hits: {len(hits)}")
+sys.exit(status)
+"""
+
+
+def _physplan(args, folder):
+    """``physplan ARGS`` in a fresh process with the cache in ``folder``; it prints its count of cache hits."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["PHYSPLAN_CACHE_DIR"] = str(folder)
+    run = subprocess.run(
+        [sys.executable, "-c", _COUNTING, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    return run, int(run.stdout.rsplit("cache hits: ", 1)[1])
+
+
+def _verdict(stdout):
+    return [line for line in stdout.splitlines() if not line.startswith(("wall", "compile", "cache hits"))]
+
+
+def test_a_second_evaluate_loads_the_compiled_program_from_the_cache(tmp_path):
+    scn = scenario.load(EXAMPLES / "corridor_train.toml")
+    path = tmp_path / "short.toml"
+    scenario.dump(dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=0.5)), path)
+    folder = tmp_path / "cache"
+    cold, cold_hits = _physplan(["evaluate", str(path), "--quiet"], folder)
+    assert cold_hits == 0 and any(f.name.startswith("jit__run-") for f in folder.iterdir())
+    warm, warm_hits = _physplan(["evaluate", str(path), "--quiet"], folder)
+    assert warm_hits >= 1  # the rollout program (and the small ones) loaded, not compiled
+    assert _verdict(warm.stdout) == _verdict(cold.stdout)
+    _, off_hits = _physplan(["evaluate", str(path), "--quiet", "--no-cache"], tmp_path / "unused")
+    assert off_hits == 0 and not (tmp_path / "unused").exists()
+
+
+def test_cache_info_and_clear(tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "c"
+    folder.mkdir()
+    (folder / "jit_f-abc-cache").write_bytes(b"x" * 100)
+    monkeypatch.setenv("PHYSPLAN_CACHE_DIR", str(folder))
+    assert cache.default_dir() == folder
+    assert cli.main(["cache", "info"]) == 0
+    assert "1 compiled programs, 100 B" in capsys.readouterr().out
+    assert cli.main(["cache", "clear"]) == 0
+    assert "removed 1 compiled programs" in capsys.readouterr().out and not folder.exists()
+    assert cache.info(folder)["entries"] == 0
