@@ -14,6 +14,7 @@ files, the progress bar and resuming on top.
 
 from __future__ import annotations
 
+import collections
 import time
 from functools import partial
 
@@ -29,7 +30,7 @@ from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
 from planning.metrics import Monitor, _mean_rows
 
-__all__ = ["Evaluator", "PlanRecords", "rollout_plans"]
+__all__ = ["Evaluator", "PlanRecords", "compiled_run", "rollout_plans"]
 
 
 class PlanRecords:
@@ -160,6 +161,31 @@ def _run(world, start, placements, variation, heights, n_samples, record_every, 
     return run(start, placements, variation, heights)
 
 
+_PROGRAMS = collections.OrderedDict()  # (world, inputs' shapes, options) -> compiled program, least recent first
+_MAX_PROGRAMS = 16
+
+
+def compiled_run(world, args, n_samples, record_every, relief_grid):
+    """The compiled rollout program for ``args`` (starts, placements, coefficients, reliefs), and its compile time.
+
+    Equal worlds (:meth:`~planning.world.World.identity`) with inputs of the
+    same shapes, dtypes and placement share one program; the 16 most recently
+    used are kept. The compile time is ``0.0`` for a program already compiled.
+    """
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    shapes = tuple((a.shape, str(a.dtype), a.sharding) for a in leaves)
+    key = (world, tree, shapes, n_samples, record_every, relief_grid)
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key], 0.0
+    t0 = time.perf_counter()
+    program = _run.lower(world, *args, n_samples, record_every, relief_grid).compile()
+    _PROGRAMS[key] = program
+    while len(_PROGRAMS) > _MAX_PROGRAMS:
+        _PROGRAMS.popitem(last=False)
+    return program, time.perf_counter() - t0
+
+
 class Evaluator:
     """Evaluate batches of placements of one world, or of an ensemble of sampled worlds.
 
@@ -246,10 +272,8 @@ class Evaluator:
             raise ValueError(f"a chunk holds 1 to {self.batch_size} placements, got {k}")
         args = self._inputs(placements)
         if self._compiled is None:
-            t0 = time.perf_counter()
             grid = None if self.ensemble is None else self.ensemble.relief_grid
-            self._compiled = _run.lower(self.world, *args, self.n_samples, self.record_every, grid).compile()
-            self.compile_s = time.perf_counter() - t0
+            self._compiled, self.compile_s = compiled_run(self.world, args, self.n_samples, self.record_every, grid)
         x, bad, flags, acc, recs = jax.block_until_ready(self._compiled(*args))
         metrics = self.monitor.finalize(acc, x, bad, flags, self.world.dt)[: k * self.n_worlds]
         if self.ensemble is not None:

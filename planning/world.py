@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import math
 
 import jax
@@ -84,6 +85,33 @@ class World:
     hull_radii: np.ndarray
     smooth: bool
     memory_budget: memory.Budget
+
+    def identity(self):
+        """What the compiled programs of this world depend on: its scenario, its laws and a digest of its numbers.
+
+        Two worlds built alike (the same scenario, the same terrain file
+        contents, the same settled start) are equal and share one compiled
+        program; a changed terrain file behind an equal scenario is not equal.
+        """
+        cached = self.__dict__.get("_identity")
+        if cached is None:
+            h = hashlib.sha256()
+            arrays = [self.start, *jax.tree_util.tree_leaves(self.net.params)]
+            if self.terrain is not None:
+                arrays.append(self.terrain.centers)
+            for a in arrays:
+                a = np.ascontiguousarray(np.asarray(a))
+                h.update(f"{a.dtype}{a.shape}".encode())
+                h.update(a.tobytes())
+            cached = (self.scenario, self.smooth, self.dim, h.hexdigest())
+            object.__setattr__(self, "_identity", cached)
+        return cached
+
+    def __hash__(self):
+        return hash(self.identity())
+
+    def __eq__(self, other):
+        return self is other or (isinstance(other, World) and self.identity() == other.identity())
 
     @property
     def dt(self) -> float:
