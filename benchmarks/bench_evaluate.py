@@ -12,13 +12,28 @@ evaluation from the built world, the compile of the first chunk included;
 reported apart. ``rollout_steps_per_s`` is plans x steps over the wall time
 after compiling. The issue's target: 1,024 ten-second rover6 plans in under
 30 s wall on a 2-core CPU.
+
+Two more lines:
+
+* ``{"case": "ensemble", "scenario": "hills_rover6", "plans": 256, "ensemble": 16,
+  "wall_s", "rollout_steps_per_s", "nominal_rollout_steps_per_s"}``: 256 plans
+  each in 16 worlds sampled from the scenario's ``[uncertainty]`` table (4,096
+  rollouts, chunks of ``--batch-size`` rollouts), against 4,096 nominal plans
+  in the same run (target: the ensemble at least 0.9x the nominal throughput).
+* ``{"case": "cache", "scenario": "hills_rover6", "compile_s_cold", "compile_s_warm"}``:
+  the evaluator's compile time in a fresh process with an empty persistent
+  compilation cache, then in a second process with the first one's cache
+  (target: warm under 0.5 s).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,6 +47,7 @@ parallel.use_host_cores()  # one JAX device per core, before JAX starts
 import numpy as np  # noqa: E402
 
 from planning import scenario  # noqa: E402
+from planning.ensemble import Ensemble  # noqa: E402
 from planning.evaluate import Evaluator  # noqa: E402
 from planning.metrics import summarize  # noqa: E402
 from planning.world import build_world  # noqa: E402
@@ -68,12 +84,83 @@ def run(name, plans, batch_size, seed=0):
     }
 
 
+def _throughput(world, placements, batch_size, ensemble=None):
+    """Rollout-steps per second after compiling, and the wall time, of one evaluation."""
+    ev = Evaluator(world, batch_size=batch_size, ensemble=ensemble)
+    t0 = time.perf_counter()
+    ev.evaluate(placements)
+    wall = time.perf_counter() - t0
+    rollouts = placements.shape[0] * ev.n_worlds
+    steps = ev.n_samples * world.scenario.sim.sample_steps
+    return rollouts * steps / (wall - ev.compile_s), wall
+
+
+def run_ensemble(batch_size, plans=256, n=16, seed=0):
+    scn = scenario.load(ROOT / "examples" / "hills_rover6.toml")
+    world = build_world(scn)
+    rng = np.random.default_rng(seed)
+    many = scn.placements[None] + rng.normal(scale=1.0, size=(plans * n, *scn.placements.shape))
+    ens = Ensemble.sample(world, n, seed)
+    nominal, _ = _throughput(world, many, batch_size)
+    robust, wall = _throughput(world, many[:plans], batch_size, ens)
+    return {
+        "case": "ensemble",
+        "scenario": "hills_rover6",
+        "plans": plans,
+        "ensemble": n,
+        "wall_s": round(wall, 2),
+        "rollout_steps_per_s": round(robust),
+        "nominal_rollout_steps_per_s": round(nominal),
+        "ratio": round(robust / nominal, 3),
+        "batch_size": batch_size,
+    }
+
+
+_COMPILE = """
+import sys
+from mass_net import parallel
+parallel.use_host_cores()
+from planning import cache, scenario
+cache.enable()
+from planning.evaluate import Evaluator
+from planning.world import build_world
+scn = scenario.load(sys.argv[1])
+ev = Evaluator(build_world(scn), batch_size=int(sys.argv[2]))
+ev.chunk(scn.placements[None])
+print(ev.compile_s)
+"""
+
+
+def run_cache(batch_size):
+    """Compile time of the rover's evaluator in a process with an empty cache, then with the first one's."""
+    with tempfile.TemporaryDirectory() as folder:
+        env = {**os.environ, "PHYSPLAN_CACHE_DIR": folder}
+        path = str(ROOT / "examples" / "hills_rover6.toml")
+        times = []
+        for _ in range(2):
+            out = subprocess.run(
+                [sys.executable, "-c", _COMPILE, path, str(batch_size)],
+                env=env,
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            times.append(float(out.stdout.strip().splitlines()[-1]))
+    return {
+        "case": "cache",
+        "scenario": "hills_rover6",
+        "compile_s_cold": round(times[0], 3),
+        "compile_s_warm": round(times[1], 3),
+    }
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", action="store_true", help="JSON lines only")
     parser.add_argument("--batch-size", type=int, default=1024)
     parser.add_argument("--scale", type=float, default=1.0, help="fraction of the plans (quick looks)")
-    parser.add_argument("--only", choices=sorted(CASES), help="one scenario")
+    parser.add_argument("--only", choices=[*sorted(CASES), "ensemble", "cache"], help="one case")
     args = parser.parse_args()
     for name, plans in CASES.items():
         if args.only and name != args.only:
@@ -88,6 +175,10 @@ def main():
                 f"{out['rollout_steps_per_s']:.3g} rollout-steps/s), success {out['success_rate']:.2f}",
                 flush=True,
             )
+    for name, case in (("ensemble", run_ensemble), ("cache", run_cache)):
+        if args.only and name != args.only:
+            continue
+        print(json.dumps(case(args.batch_size)), flush=True)
 
 
 if __name__ == "__main__":

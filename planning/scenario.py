@@ -151,7 +151,8 @@ Top level (required unless a default is given):
 ``[tune]`` (optional): how placements are tuned.
 
 * ``method = "adam"``: ``"adam"``, ``"cem"``, ``"random"`` or ``"hybrid"``.
-* ``starts = 32``, ``iters = 60``: positive integers; ``seed = 0``: a non-negative integer.
+* ``starts = 8``, ``iters = 20``: positive integers (sized for a first success in about a minute on 2 cores);
+  ``seed = 0``: a non-negative integer.
 * ``learning_rate = 0.05``: positive; ``spread = 1.0`` (m) and ``clip = 1.0``: non-negative.
 * ``w_progress = 1.0``, ``w_channel = 10.0``, ``w_obstacle = 10.0``,
   ``w_tilt = 0.1``, ``w_time = 0.1``, ``w_effort = 0.0``: non-negative
@@ -387,8 +388,8 @@ class Tune:
     """How target placements are tuned; see the module docstring."""
 
     method: str = "adam"
-    starts: int = 32
-    iters: int = 60
+    starts: int = 8
+    iters: int = 20
     seed: int = 0
     learning_rate: float = 0.05
     spread: float = 1.0
@@ -702,8 +703,8 @@ _TARGETS = (
 )
 _TUNE = (
     _Key("method", _String(choices=METHODS), "adam"),
-    _Key("starts", _Integer(ge=1), 32),
-    _Key("iters", _Integer(ge=1), 60),
+    _Key("starts", _Integer(ge=1), 8),
+    _Key("iters", _Integer(ge=1), 20),
     _Key("seed", _Integer(ge=0), 0),
     _Key("learning_rate", _POSITIVE, 0.05),
     _Key("spread", _NON_NEGATIVE, 1.0),
