@@ -66,6 +66,9 @@ def test_corridor_notebook_passes_with_the_scenario_placements_and_jams_on_the_s
     assert ns["SMALL"] is True
     assert len(ns["grid_metrics"]) == ns["GRID"] ** 2
     assert ns["success"].shape == (ns["GRID"], ns["GRID"])
+    prob = ns["prob"]  # the success-probability map over the same grid, from the [uncertainty] table
+    assert prob.shape == ns["success"].shape and np.all((prob >= 0) & (prob <= 1))
+    assert all(m["n_samples"] == ns["ENSEMBLE"] for m in ns["ens_metrics"])
     assert ns["m_pass"]["success"], ns["m_pass"]["failure"]
     assert ns["m_pass"]["time_to_goal"] < ns["s"].sim.duration
     assert not ns["m_fail"]["success"]
