@@ -431,7 +431,7 @@ def cmd_evaluate(args):
         if parts is not None:
             parts.mkdir(parents=True, exist_ok=True)
             buf = io.BytesIO()
-            np.savez(buf, positions=records.positions, time=records.time, masses=records.masses)
+            np.savez(buf, positions=records.in_file_frame(), time=records.time, masses=records.masses)
             atomic_write(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
         if out is not None:
             atomic_write(out, json.dumps(_json_clean(document(False)), indent=1))

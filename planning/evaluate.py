@@ -38,14 +38,23 @@ class PlanRecords:
 
     Attributes:
       time: ``(n_records,)`` s.
-      positions: ``(batch, n_records, n_vehicle_masses, dim)`` m, the vehicle's masses in order.
+      positions: ``(batch, n_records, n_vehicle_masses, dim)`` m, the vehicle's masses in order, in the
+        world's frame (:attr:`~planning.world.World.origin` from the file's; see :meth:`in_file_frame`).
       masses: indices of those masses in the network.
+      origin: ``(2,)`` m, the world's local origin in the file's frame (zero near the file's origin).
     """
 
-    def __init__(self, time, positions, masses):
+    def __init__(self, time, positions, masses, origin=(0.0, 0.0)):
         self.time = np.asarray(time)
         self.positions = np.asarray(positions)
         self.masses = np.asarray(masses)
+        self.origin = np.asarray(origin, np.float64)
+
+    def in_file_frame(self) -> np.ndarray:
+        """``positions`` in the scenario file's coordinates (float64)."""
+        shift = np.zeros(self.positions.shape[-1])
+        shift[:2] = self.origin
+        return np.asarray(self.positions, np.float64) + shift
 
 
 def _pull_external(world, law, placements_k, weights, x, v):
@@ -270,7 +279,7 @@ class Evaluator:
         k = placements.shape[0]
         if not 0 < k <= self.batch_size:
             raise ValueError(f"a chunk holds 1 to {self.batch_size} placements, got {k}")
-        args = self._inputs(placements)
+        args = self._inputs(placements - self.world.origin)  # the file's frame to the world's
         if self._compiled is None:
             grid = None if self.ensemble is None else self.ensemble.relief_grid
             self._compiled, self.compile_s = compiled_run(self.world, args, self.n_samples, self.record_every, grid)
@@ -287,7 +296,7 @@ class Evaluator:
         if recs is not None:
             pos = np.transpose(np.asarray(recs), (3, 0, 2, 1))[:k]  # (k, R, n_v, dim)
             times = (np.arange(pos.shape[1]) + 1) * self.record_every * self.sample_dt
-            records = PlanRecords(times, pos, self.world.vehicle.masses)
+            records = PlanRecords(times, pos, self.world.vehicle.masses, self.world.origin)
         return metrics, records
 
     def evaluate(self, placements, *, progress=None):

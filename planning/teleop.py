@@ -51,8 +51,10 @@ class WorldEnvironment:
     def __init__(self, world, placements=None, *, driven=0):
         self.world = world
         s = world.scenario
-        if placements is None:
+        if placements is None:  # the world's scenario is in the world's frame already
             placements = s.placements if s.placements is not None else [g.position for g in s.subgoals]
+        else:  # given in the scenario file's frame (planning.frame)
+            placements = np.asarray(placements, np.float64) - world.origin
         self.placements = np.asarray(placements, np.float64).reshape(-1, 2)
         self.driven = int(driven)
         self.dt = world.dt

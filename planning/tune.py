@@ -132,7 +132,7 @@ class Objective:
         sim = scenario.sim
         self.n_samples = max(1, sim.steps // sim.sample_steps)
         self.checkpoint = bool(checkpoint)
-        goals = np.array([g.position for g in scenario.subgoals])
+        goals = np.array([g.position for g in self.world.scenario.subgoals])  # in the world's frame
         start_ref = np.mean(self.world.start[self.world.vehicle.reference, :2], axis=0)
         path = np.concatenate([start_ref[None], goals])
         self.path_length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) or 1.0
@@ -207,7 +207,8 @@ class Objective:
 
     # -- host -----------------------------------------------------------------------------------
     def _inputs(self, placements):
-        pl = jnp.asarray(np.asarray(placements, np.float64), self.world.dtype)
+        """Placements in the file's frame to the world's (:mod:`planning.frame`), on the devices."""
+        pl = jnp.asarray(np.asarray(placements, np.float64) - self.world.origin, self.world.dtype)
         return parallel.shard_batch(pl, self.batch)
 
     def value_and_grad(self, placements):

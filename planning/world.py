@@ -29,6 +29,7 @@ import numpy as np
 
 from mass_net import NetworkBuilder, contacts, integrate, memory, stability, vehicles
 from mass_net import terrain as terrain_lib
+from planning import frame
 from planning.obstacles import GeneralizedObstacles, border_balls, polyline_distance_np
 from planning.targets import TargetLaw
 
@@ -66,6 +67,9 @@ class World:
       hull: indices of the vehicle's hull masses (radius > 0), which obstacles and the channel act on.
       hull_radii: their radii (m).
       smooth: the smooth laws and soft switching (for gradients).
+      origin: ``(2,)`` m, the world's local origin in the scenario file's frame (:mod:`planning.frame`):
+        zero for a plan near the file's origin; ``scenario`` and every position of the world are in the
+        local frame, placements given to an :class:`~planning.evaluate.Evaluator` in the file's.
       memory_budget: the :class:`~mass_net.memory.Budget` it was built under, ``held``
         the bytes of its terrain and contact tables (what a chunk of plans is checked beside).
     """
@@ -85,6 +89,7 @@ class World:
     hull_radii: np.ndarray
     smooth: bool
     memory_budget: memory.Budget
+    origin: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
 
     def identity(self):
         """What the compiled programs of this world depend on: its scenario, its laws and a digest of its numbers.
@@ -176,8 +181,11 @@ def _refused(key, advice):
         raise WorldError(key, err.describe(advice)) from None
 
 
-def make_terrain(scenario, wheel_radius, *, memory_budget=None) -> terrain_lib.Terrain:
+def make_terrain(scenario, wheel_radius, *, memory_budget=None, offset=(0.0, 0.0)) -> terrain_lib.Terrain:
     """The terrain's balls for a 3-D scenario (its ``[terrain]`` table).
+
+    ``offset``: ``(dx, dy)`` (m) of the world's local frame (:mod:`planning.frame`):
+    a terrain file's coordinates are shifted by it; ``scenario`` is already in that frame.
 
     Every stage is estimated before it allocates (:mod:`mass_net.memory`):
     the surface (a generator's grids, or a file's), the spectrum that chooses
@@ -231,8 +239,9 @@ def make_terrain(scenario, wheel_radius, *, memory_budget=None) -> terrain_lib.T
             )
         elif cfg.source == "heightfield":
             surface = terrain_lib.load_heightfield(cfg.file, spacing=cfg.spacing, memory_budget=budget)
+            surface = frame.shifted_surface(surface, offset)
         elif cfg.source == "mesh":
-            surface = terrain_lib.from_mesh(cfg.file, memory_budget=budget)
+            surface = frame.shifted_surface(terrain_lib.from_mesh(cfg.file, memory_budget=budget), offset)
         else:  # the scenario validator lists the sources
             raise WorldError("terrain.source", f"unknown terrain source {cfg.source!r}")
     budget = budget.holding(surface.nbytes)
@@ -359,6 +368,9 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         the numbers.
     """
     budget = memory.as_budget(memory_budget)
+    # far from the file's origin, the world is built in a local frame (planning.frame); its scenario is that frame's
+    origin = frame.local_origin(scenario)
+    scenario = frame.shifted(scenario, origin)
     dtype = _dtype(scenario.sim.precision)
     dim = scenario.dim
     kind = scenario.vehicle.kind
@@ -372,7 +384,7 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         probe = vehicles.build(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
         check_start(scenario, probe, probe_builder.positions(), probe_builder.radii())  # before the terrain is built
         try:
-            terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)), memory_budget=budget)
+            terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)), memory_budget=budget, offset=origin)
         except WorldError:
             raise
         except (ValueError, MemoryError) as err:
@@ -467,6 +479,7 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         hull_radii=radii[hull],
         smooth=smooth,
         memory_budget=budget,
+        origin=origin,
     )
 
 

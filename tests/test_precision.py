@@ -42,3 +42,40 @@ def test_small_acceleration_far_from_the_origin_float32_within_1_percent_of_floa
     assert narrow == pytest.approx(wide, rel=0.01)
     # the position form rounds dt^2 a = 1e-7 m away against x (ulp 9.5e-7 m at 8 m): the mass barely moves
     assert abs(_position_form_float32(offset)) < 0.5 * exact
+
+
+def _moved(scn, offset):
+    """The same plan written in a frame where the file's origin is ``-offset`` away (UTM-like coordinates)."""
+    from planning import frame
+
+    return frame.shifted(scn, -np.asarray(offset, np.float64))
+
+
+def test_a_plan_in_geographic_coordinates_runs_as_it_does_at_the_origin():
+    """The corridor 512 km east and 4,100 km north: recentred, the same bits as at the origin, reported back."""
+    import dataclasses
+    from pathlib import Path
+
+    from planning import scenario
+    from planning.evaluate import Evaluator
+    from planning.world import build_world
+
+    scn = scenario.load(Path(__file__).resolve().parent.parent / "examples" / "corridor_train.toml")
+    scn = dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=3.0, precision="float32"))
+    offset = np.array([512_300.0, 4_100_200.0])
+    far = _moved(scn, offset)
+    near_world, far_world = build_world(scn), build_world(far)
+    np.testing.assert_array_equal(far_world.origin, offset)  # the start (0, 0) + offset, rounded to 100 m
+    local = far_world.scenario  # the world's frame: the file's shifted back (float64 rounding: 1e-10 m)
+    np.testing.assert_allclose(local.channel.centerline, scn.channel.centerline, atol=1e-9)
+    np.testing.assert_allclose([o.center for o in local.obstacles], [o.center for o in scn.obstacles], atol=1e-9)
+    ev_near = Evaluator(near_world, batch_size=2, record_every=0.5)
+    ev_far = Evaluator(far_world, batch_size=2, record_every=0.5)
+    (near,), rec_near = ev_near.chunk(scn.placements[None])
+    (got,), rec_far = ev_far.chunk(far.placements[None])
+    np.testing.assert_allclose(got.pop("placement"), far.placements)  # echoed in the file's frame
+    near.pop("placement")
+    assert got == near and got["path_length"] > 1.0
+    np.testing.assert_array_equal(rec_far.in_file_frame(), rec_near.in_file_frame() + offset)
+    # without the local frame, float32 at 4,100 km (ulp 0.5 m) would not move the train at all
+    assert np.spacing(np.float32(4_100_200.0)) > 0.1
