@@ -23,7 +23,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 CHUNKS = (1, 2, 7, 64, 512)
 PROBES = (0, 1, 6, 63, 137, 300, 511)  # first, second, a chunk of 7's last, ...
 N_PLANS = 512
-DURATION = 4.0  # s: long enough for the contacts of the corridor to separate FMA-contracted rollouts
+DURATION = 2.0  # s: without the lane padding, a chunk of 1 already differs from one of 512 at 2 s
 
 
 def probe_placements():
