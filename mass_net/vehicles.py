@@ -6,6 +6,11 @@ links to a :class:`~mass_net.network.NetworkBuilder` and returns a
 :class:`Vehicle` that names its reference point, its contact (wheel) masses,
 the masses a physical target pulls, and its chassis frame (for tilt).
 
+Masses with a radius are the vehicle's hull balls, its shape for what a world
+puts around it (a plan's channel borders and obstacles): the wheels and, for
+rover6, rigid6 and tracked, balls on the body (and rover6's hitch). Only
+``Vehicle.wheels`` touch the terrain.
+
 Local frame of every vehicle: x forward, y left, z up; ``start`` places the
 local origin (on the ground, under the vehicle's centre) and ``heading``
 rotates it about z.
@@ -237,6 +242,18 @@ class Rover6Spec:
         hitch, so the front module steers toward it like a towed axle (a
         lateral pull on the wheels themselves meets their lateral friction and
         turns nothing). ``0``: no hitch, the target pulls the six wheels.
+      body_radius: radius (m) of the body's hull balls, one on each module's
+        top mass, so that the channel's borders and the obstacles meet the
+        body and not only the wheels. Default 0.23 = ``track / 2 -
+        wheel_radius``: the body fills the room between the wheels, touching
+        neither wheel's ball in plan; its balls' bottoms sit ``top_height -
+        0.23`` = 0.12 m above the hubs, 0.29 m above flat ground. ``0``: no
+        body balls.
+      hitch_radius: radius (m) of the hitch's hull ball, which meets an
+        obstacle first when the rover drives at it head on. Default 0.08,
+        under half the hub height (0.17 m) at which the hitch rides, so its
+        ball clears flat ground by 0.09 m and ground rising up to about 11
+        degrees ahead of the front wheels. ``0``: no hitch ball.
       stiffness, damping: rigid links (N/m, N*s/m).
       joint_stiffness, joint_damping: the articulations' soft links.
       locked: lock the joints (the rigid6 variant).
@@ -252,6 +269,8 @@ class Rover6Spec:
     joint_mass: float = 4.0
     hitch: float = 0.45
     hitch_mass: float = 2.0
+    body_radius: float = 0.23
+    hitch_radius: float = 0.08
     stiffness: float = 1.0e5
     damping: float = 100.0
     joint_stiffness: float = 2.0e4
@@ -279,7 +298,9 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
             mass=spec.wheel_mass,
             radius=r,
         )
-        top = builder.add_masses(_place([[x, 0.0, r + spec.top_height]], start, heading, 3), mass=spec.top_mass)[0]
+        top = builder.add_masses(
+            _place([[x, 0.0, r + spec.top_height]], start, heading, 3), mass=spec.top_mass, radius=spec.body_radius
+        )[0]
         hubs.append((left, right))
         tops.append(top)
     rigid, soft = [], []
@@ -300,7 +321,9 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
     pull = None
     if spec.hitch > 0:
         hitch = builder.add_masses(
-            _place([[spec.axle_spacing + spec.hitch, 0.0, r]], start, heading, 3), mass=spec.hitch_mass
+            _place([[spec.axle_spacing + spec.hitch, 0.0, r]], start, heading, 3),
+            mass=spec.hitch_mass,
+            radius=spec.hitch_radius,
         )[0]
         rigid += [(hitch, hubs[0][0]), (hitch, hubs[0][1]), (hitch, tops[0])]
         pull = np.array([hitch])
@@ -358,6 +381,12 @@ class TrackedSpec:
       ball_radius: track balls (m).
       balls_per_track: number of balls in each loop.
       chassis_height: top masses above the axles (m).
+      body_radius: radius (m) of the body's hull balls, one on each top
+        mass, so that the channel's borders and the obstacles meet the body
+        between the tracks and not only the wheels and track balls. Default
+        0.15 = ``track / 2 - groove / 2 - wheel_radius``: the room between the
+        inner wheel discs' balls; its balls' bottoms sit ``chassis_height -
+        0.15`` = 0.10 m above the axles, 0.32 m above flat ground. ``0``: none.
       wheel_mass, ball_mass, chassis_mass: kg.
       stiffness, damping: rigid links (N/m, N*s/m).
       belt_stiffness, belt_damping: links between consecutive track balls.
@@ -372,6 +401,7 @@ class TrackedSpec:
     ball_radius: float = 0.04
     balls_per_track: int = 26
     chassis_height: float = 0.25
+    body_radius: float = 0.15
     wheel_mass: float = 10.0
     ball_mass: float = 0.5
     chassis_mass: float = 15.0
@@ -441,6 +471,7 @@ def tracked(
             [[half, 0.0, axle_z + spec.chassis_height], [-half, 0.0, axle_z + spec.chassis_height]], start, heading, 3
         ),
         mass=spec.chassis_mass / 2,
+        radius=spec.body_radius,
     )
     chassis = list(wheels_all) + list(tops)
     rigid = [tuple(p) for p in _all_pairs(chassis)]

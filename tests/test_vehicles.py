@@ -333,6 +333,43 @@ def test_vehicles_are_built_from_parameters():
         vehicles.train(NetworkBuilder(3))
 
 
+def test_body_and_hitch_carry_hull_balls_that_clear_the_ground_and_only_wheels_touch_it():
+    """rover6/rigid6/tracked: balls on the body (and the hitch) for the obstacles; the terrain sees the wheels."""
+    ground = _flat_ground(size=4.0, radius=0.15)
+    for kind in ("rover6", "rigid6", "tracked"):
+        b = NetworkBuilder(3)
+        veh = vehicles.build(kind, b, start=(0.0, 0.0, 0.0))
+        net = b.build()
+        radius, x = np.asarray(net.params.radius), np.asarray(net.positions)
+        hull = np.flatnonzero(radius > 0)
+        body = np.setdiff1d(hull, veh.wheels)
+        if kind == "tracked":
+            spec = vehicles.TrackedSpec()
+            body = veh.reference  # its two top masses
+            assert set(body) <= set(hull)
+            # one ball on each top mass, in the room between the inner wheel discs' balls
+            np.testing.assert_allclose(radius[body], [0.15, 0.15])
+            assert spec.track / 2 - spec.groove / 2 - spec.wheel_radius == pytest.approx(0.15)
+            # the axles ride at rb + sqrt((rw + rb)^2 - (groove/2)^2) = 0.223 m, the tops 0.25 m higher
+            axle_z = spec.ball_radius + np.sqrt((spec.wheel_radius + spec.ball_radius) ** 2 - (spec.groove / 2) ** 2)
+            np.testing.assert_allclose(x[body, 2] - radius[body], axle_z + 0.25 - 0.15, atol=1e-6)  # 0.32 m up
+        else:
+            spec = vehicles.Rover6Spec()
+            hitch = int(veh.pull[0])
+            np.testing.assert_allclose(np.sort(radius[body]), [0.08, 0.23, 0.23, 0.23])
+            assert radius[hitch] == pytest.approx(0.08)
+            assert spec.track / 2 - spec.wheel_radius == pytest.approx(0.23)  # the body fits between the wheels
+            bottoms = x[body, 2] - radius[body]
+            # tops at 0.17 + 0.35 m, the hitch at hub height 0.17 m: bottoms at 0.29 and 0.09 m
+            np.testing.assert_allclose(np.sort(bottoms), [0.09, 0.29, 0.29, 0.29], atol=1e-6)
+        hook = contacts.terrain_contact(ground, veh)
+        np.testing.assert_array_equal(hook.masses, veh.wheels)  # the terrain contact acts on the wheels only
+        np.testing.assert_allclose(hook.radii, veh.wheel_radius)
+    bare = NetworkBuilder(3)
+    vehicles.build("rover6", bare, {"body_radius": 0.0, "hitch_radius": 0.0})
+    assert np.count_nonzero(np.asarray(bare.build().params.radius)) == 6  # 0: the wheels alone
+
+
 def test_rocks_join_the_same_contact_grid():
     """A rock ball in the way stops the wheels: no wheel centre enters it."""
     ground = _flat_ground(size=5.0, radius=0.15)
