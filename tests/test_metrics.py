@@ -131,6 +131,21 @@ def test_tilt_and_wheel_contact_in_3d():
     assert not m["tipped_over"]  # tip_over_deg = 45 by default
 
 
+def test_the_rovers_hitch_and_body_count_in_clearance_collision_and_excursion():
+    """rover6's hitch ball (r = 0.08 m, 1.0 m ahead of the middle axle) is the first of its hull to meet
+    what lies ahead on its centre line: a post and the channel's end."""
+    post = "[[obstacles]]\ncenter = [1.2, 0.0]\nradius = 0.1\n[[subgoals]]"
+    world = build_world(scenario.loads(PLANE_3D.replace("[[subgoals]]", post)), settle=False)
+    # at rest, then 0.2 m on (the hitch centre on the post's), then 2.7 m on (the hitch 1.7 m past the end, x = 2)
+    (m,) = monitor_trajectory(world, _translated(world, [[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [2.7, 0.0, 0.0]]))
+    # the hitch over the post: 0 - 0.08 - 0.1; the front wheels there clear it by hypot(0.45, 0.4) - 0.27 > 0
+    assert m["min_obstacle_clearance"] == pytest.approx(-0.18, abs=1e-5)
+    assert m["collision"] and m["failure"] == "collision (clearance -0.180 m)"
+    # past the end cap: 1.7 + 0.08 - 1.5; the front wheels (hypot(1.25, 0.4) + 0.17 - 1.5) and the front
+    # body ball (1.25 + 0.23 - 1.5) are still inside
+    assert m["max_channel_excursion"] == pytest.approx(0.28, abs=1e-5)
+
+
 def test_summary_counts():
     plans = [
         dict(success=True, time_to_goal=3.0, subgoals_reached=2, collision=False, diverged=False, failure=""),

@@ -131,3 +131,94 @@ def test_records_follow_the_vehicle(corridor_world):
     ref = records.positions[0][:, ref_cols].mean(axis=1)
     steps = np.linalg.norm(np.diff(ref, axis=0), axis=1).sum()
     assert steps == pytest.approx(metrics[0]["path_length"], rel=0.05)  # coarser samples cut corners
+
+
+# -- the vehicle's whole hull meets the generalized obstacles -------------------------------------
+
+POST_3D = """\
+schema = 1
+name = "post-between-the-wheels"
+dim = 3
+[sim]
+dt = 0.002
+duration = 3.0
+settle = 0.3
+[vehicle]
+kind = "rover6"
+start = [-1.2, 0.0]
+[terrain]
+source = "plane"
+size = [7.0, 3.5]
+damping = 400.0
+slip_velocity = 0.04
+[channel]
+centerline = [[-3.0, 0.0], [3.0, 0.0]]
+half_width = 1.2
+safety_distance = 0.05
+[[obstacles]]
+center = [0.5, 0.0]
+radius = 0.1
+[[subgoals]]
+position = [2.5, 0.0]
+[targets]
+stiffness = 100.0
+max_force = 100.0
+damping = 100.0
+"""
+
+
+def _without_body_balls(scn):
+    params = dict(scn.vehicle.params, body_radius=0.0, hitch_radius=0.0)
+    return dataclasses.replace(scn, vehicle=dataclasses.replace(scn.vehicle, params=params))
+
+
+def _post_run(scn):
+    world = build_world(scn)
+    (m,), rec = Evaluator(world, batch_size=1, record_every=scn.sim.sample_steps * scn.sim.dt).chunk(
+        scn.placements[None]
+    )
+    xy = rec.positions[0, :, :, :2]  # (samples, vehicle masses, 2), at the metrics' own samples
+    cols = np.searchsorted(rec.masses, world.hull)
+    gap = np.hypot(xy[:, cols, 0] - 0.5, xy[:, cols, 1]) - world.hull_radii - 0.1  # (samples, hull)
+    return world, m, xy[:, np.searchsorted(rec.masses, world.vehicle.pull[0])], gap
+
+
+def test_the_hitch_and_body_meet_an_obstacle_between_the_wheels():
+    """A 0.1 m post on the rover's path, between its wheels (0.4 m to each side): only the hull on the
+    centre line (the hitch, then the body) can meet it. With those balls the hitch is held off and the
+    clearance is the hitch's; with the wheels alone the rover drives over the post."""
+    scn = scenario.loads(POST_3D)
+    world, m, hitch, gap = _post_run(scn)
+    k, f_max, mass = scn.channel.stiffness, scn.targets.max_force, world.vehicle.total_mass
+    contact = 0.1 + 0.08 + scn.channel.safety_distance  # post + hitch ball + safety distance (m)
+    # The hitch centre's reach into that distance is bounded by the undamped obstacle spring stopping
+    # the whole rover pulled by f_max: k d^2 / 2 = M v^2 / 2 + f_max d, with v its top speed before contact.
+    approach = hitch[:, 0] < 0.5 - contact
+    speed = np.max(np.linalg.norm(np.diff(hitch[approach], axis=0), axis=1)) / (scn.sim.sample_steps * scn.sim.dt)
+    reach = f_max / k + np.sqrt((f_max / k) ** 2 + mass * speed**2 / k)  # measured: 0.62 m/s, 4.2 cm (reach 2.7 cm)
+    distance = np.hypot(hitch[:, 0] - 0.5, hitch[:, 1])
+    assert contact - reach < distance.min() < contact  # pressed into the safety distance, held off the post
+    assert hitch[-1, 0] < 0.5  # still short of the post at the end
+    # counted: the least clearance is the hitch's (within the safety distance), not the wheels' (0.4 - 0.27 m)
+    hitch_col = list(world.hull).index(world.vehicle.pull[0])
+    assert m["min_obstacle_clearance"] == pytest.approx(gap[:, hitch_col].min(), abs=1e-6)
+    assert m["min_obstacle_clearance"] == pytest.approx(gap.min(), abs=1e-6)
+    assert 0.0 < m["min_obstacle_clearance"] < scn.channel.safety_distance and not m["collision"]
+    # the same plan with the wheels as the only hull balls: the hitch passes through the post
+    _, bare, hitch_bare, gap_bare = _post_run(_without_body_balls(scn))
+    assert np.hypot(hitch_bare[:, 0] - 0.5, hitch_bare[:, 1]).min() < 0.1 and hitch_bare[-1, 0] > 1.0
+    assert bare["min_obstacle_clearance"] == pytest.approx(gap_bare.min(), abs=1e-6)
+    assert bare["min_obstacle_clearance"] > 0.1  # the wheels' clearance, blind to what crossed the post
+
+
+def test_body_balls_leave_the_settled_start_of_the_hills_rover_unchanged():
+    scn = shortened(scenario.load(EXAMPLES / "hills_rover6.toml"), 0.1)
+    world = build_world(scn)
+    body = np.setdiff1d(world.hull, world.vehicle.wheels)
+    assert body.size == 4  # three tops and the hitch
+    x = world.start[body]
+    radius = np.asarray(world.net.params.radius, np.float64)[body]
+    ground = world.terrain.surface.height(x[:, 0], x[:, 1])
+    assert np.min(x[:, 2] - radius - ground) > 0.05  # no body ball reaches the ground (measured: 0.077 m)
+    # the obstacles act horizontally and only the wheels touch the terrain: the same settled start, bit for bit
+    np.testing.assert_array_equal(build_world(_without_body_balls(scn)).start, world.start)
