@@ -35,7 +35,7 @@ from mass_net import network as network_lib
 from mass_net.contacts import _IN_RANGE, ContactGrid, _sum_leading
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW
 
-__all__ = ["GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]
+__all__ = ["MAX_BORDER_BALLS", "GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]
 
 
 def polyline_distance_np(points, polyline):
@@ -65,7 +65,10 @@ def polyline_distance(x, y, polyline):
     return jnp.where(best > 0, jnp.sqrt(safe), 0.0)
 
 
-def border_balls(centerline, half_width, ball_radius):
+MAX_BORDER_BALLS = 200_000  # a 10 km channel at the default 0.2 m balls; beyond, the obstacle grid would not fit
+
+
+def border_balls(centerline, half_width, ball_radius, *, max_balls=MAX_BORDER_BALLS):
     """Centres ``(n, 2)`` of the fictitious border balls of a channel (m).
 
     The border of the channel is the set of points at ``half_width`` from the
@@ -74,10 +77,23 @@ def border_balls(centerline, half_width, ball_radius):
     segment's two offset lines and around every vertex (the corners' outer
     arcs and the end caps), keeping only the points at least that far from
     the whole centerline.
+
+    Raises:
+      ValueError: the sampling would need more than ``max_balls`` points (a
+        channel very long or wide for its ball radius), counted before any is made.
     """
     poly = np.asarray(centerline, np.float64)
     rho = float(ball_radius)
     offset = float(half_width) + rho
+    lengths = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    n_arc = max(8, math.ceil(2 * math.pi * offset / rho))
+    needed = float(np.sum(2 * (np.ceil(lengths / rho) + 1))) + n_arc * len(poly)
+    if not needed <= max_balls:
+        raise ValueError(
+            f"a channel {float(lengths.sum()):.4g} m long and {2 * float(half_width):.4g} m wide would need about "
+            f"{needed:.3g} border balls of radius {rho:g} m, at most {max_balls:,}: shorten the centerline, narrow "
+            "the half width or give the border balls a larger radius (channel.ball_radius)"
+        )
     points = []
     for a, b in itertools.pairwise(poly):
         ab = b - a
@@ -86,19 +102,32 @@ def border_balls(centerline, half_width, ball_radius):
         normal = np.array([-ab[1], ab[0]]) / length
         line = a + t[:, None] * ab
         points += [line + offset * normal, line - offset * normal]
-    n_arc = max(8, math.ceil(2 * math.pi * offset / rho))
     angle = np.linspace(0.0, 2 * math.pi, n_arc, endpoint=False)
     ring = offset * np.stack([np.cos(angle), np.sin(angle)], 1)
     points += [vertex + ring for vertex in poly]
     points = np.concatenate(points)
     keep = polyline_distance_np(points, poly) >= offset - 1e-9 * max(1.0, offset)
-    points = points[keep]
-    # drop near-duplicates where a segment's line meets a vertex's arc
+    return _drop_near_duplicates(points[keep], 0.5 * rho)
+
+
+def _drop_near_duplicates(points, distance):
+    """``points`` ``(n, 2)`` without each one within ``distance`` of an earlier kept one (in order).
+
+    Where a segment's offset line meets a vertex's arc, their samples nearly
+    coincide. A kept point within ``distance`` of a new one lies in its cell or
+    a neighbouring one of a grid ``distance`` wide, so the test costs a few
+    comparisons per point, not one per kept point (a 2 km channel's 20,000
+    points took a minute that way).
+    """
+    cells = {}
     kept = []
-    for p in points:
-        if not kept or np.min(np.linalg.norm(np.asarray(kept) - p, axis=1)) > 0.5 * rho:
+    for p, key in zip(points, np.floor(points / distance).tolist()):
+        i, j = key
+        near = (q for di in (-1.0, 0.0, 1.0) for dj in (-1.0, 0.0, 1.0) for q in cells.get((i + di, j + dj), ()))
+        if all(np.linalg.norm(q - p) > distance for q in near):
             kept.append(p)
-    return np.asarray(kept)
+            cells.setdefault((i, j), []).append(p)
+    return np.asarray(kept).reshape(-1, 2)
 
 
 class GeneralizedObstacles:

@@ -46,6 +46,9 @@ def test_border_balls_lie_on_the_offset_curve_and_close_it():
     probes = probes[obstacles.polyline_distance_np(probes, line) >= half_width + rho - 1e-9]
     gaps = np.min(np.linalg.norm(probes[:, None] - c[None], axis=-1), axis=1)
     assert gaps.max() < rho
+    # where a segment's samples meet a vertex's arc, the near-duplicates are gone
+    apart = np.linalg.norm(c[:, None] - c[None], axis=-1)[np.triu_indices(len(c), 1)]
+    assert apart.min() > 0.5 * rho
 
 
 def test_polyline_distance_matches_numpy_and_has_finite_gradients():
