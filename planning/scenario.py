@@ -65,7 +65,8 @@ Top level (required unless a default is given):
   every this many steps (positive integer); default about every 0.01 s,
   ``max(1, round(0.01 / dt))``.
 * ``settle = 1.0``: 3-D only: time (s) the vehicle settles onto the terrain
-  before the plan starts, non-negative.
+  before the plan starts, non-negative; ``round(settle / dt)`` steps, at most
+  10,000,000.
 * ``drag = 0.0``: medium drag coefficient ``c`` (N*s/m): a force ``-c v`` on every mass, non-negative.
 * ``precision = "float32"``: ``"float32"`` or ``"float64"``.
 
@@ -933,6 +934,11 @@ def from_dict(raw: dict, *, path=None) -> Scenario:
             problems.add(
                 "sim.duration",
                 f"duration {sim['duration']!r} s at dt {sim['dt']!r} s is {steps:,} steps; at most {MAX_STEPS:,}",
+            )
+        if (settle_steps := round(sim["settle"] / sim["dt"])) > MAX_STEPS:
+            problems.add(
+                "sim.settle",
+                f"settle {sim['settle']!r} s at dt {sim['dt']!r} s is {settle_steps:,} steps; at most {MAX_STEPS:,}",
             )
 
     if "vehicle" in raw:

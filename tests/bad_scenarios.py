@@ -104,6 +104,7 @@ BAD = [
     ("nan_dt", _edit(_2D, "dt = 0.001", "dt = nan"), "sim.dt"),
     ("dt_not_below_duration", _edit(_2D, _SIM_2D, "[sim]\ndt = 30.0\nduration = 20.0\n"), "sim.dt"),
     ("too_many_steps", _edit(_2D, _SIM_2D, "[sim]\ndt = 1e-6\nduration = 20.0\n"), "sim.duration"),
+    ("too_many_settle_steps", _edit(_3D, "settle = 0.5", "settle = 1e30"), "sim.settle"),
     ("zero_sample_every", _edit(_2D, "duration = 20.0\n", "duration = 20.0\nsample_every = 0\n"), "sim.sample_every"),
     ("unknown_precision", _edit(_2D, "duration = 20.0\n", 'duration = 20.0\nprecision = "float16"\n'), "sim.precision"),
     ("placements_count", _edit(_2D, "max_force = 120.0\n", "placements = [[10.0, 0.5]]\n"), "targets.placements"),
