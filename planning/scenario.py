@@ -81,10 +81,11 @@ Top level (required unless a default is given):
   :mod:`mass_net.vehicles` (``TrainSpec`` for train, ``Rover6Spec`` for rover6
   and rigid6 (except ``locked``: rigid6 is rover6 locked), ``TrackedSpec`` for
   tracked), e.g. ``n_carts = 3``. The spec's default gives the type: a float
-  field takes any number, an integer field an integer (>= 1: they are counts),
-  a boolean field ``true`` or ``false``; numbers must be non-negative (they
-  are lengths, masses, gains and coefficients). Omitted ones keep the spec's
-  defaults.
+  field takes any number, an integer field an integer (from 1 to 1,000: they
+  are counts), a boolean field ``true`` or ``false``; numbers must be
+  non-negative (they are lengths, masses, gains and coefficients), and the
+  masses (``*_mass``) and ``slip_velocity`` positive. Omitted ones keep the
+  spec's defaults.
 
 ``[terrain]`` (required when ``dim = 3``, refused when ``dim = 2``):
 
@@ -198,6 +199,7 @@ __all__ = [
 
 SCHEMA_VERSION = 1
 MAX_STEPS = 10_000_000
+MAX_VEHICLE_COUNT = 1_000  # carts, track balls: a vehicle of thousands of parts is a typo, and slow to build
 
 KINDS_2D = ("train",)
 KINDS_3D = ("rover6", "rigid6", "tracked")
@@ -498,14 +500,16 @@ class _Number:
 
 
 class _Integer:
-    """An integer >= ``ge`` (or any of ``choices``)."""
+    """An integer >= ``ge`` (and <= ``le``), or any of ``choices``."""
 
-    def __init__(self, *, ge=None, choices=None, expected=None):
-        self.ge, self.choices = ge, choices
+    def __init__(self, *, ge=None, le=None, choices=None, expected=None):
+        self.ge, self.le, self.choices = ge, le, choices
         if expected is not None:
             self.expected = expected
         elif choices is not None:
             self.expected = f"one of {_quote(choices)}"
+        elif ge is not None and le is not None:
+            self.expected = f"an integer from {ge} to {le:,}"
         elif ge is not None:
             self.expected = f"an integer >= {ge}"
         else:
@@ -515,7 +519,11 @@ class _Integer:
         if isinstance(value, bool) or not isinstance(value, int):
             problems.add(key, f"expected {self.expected}, found {_found(value)}")
             return _BAD
-        if (self.ge is not None and value < self.ge) or (self.choices is not None and value not in self.choices):
+        if (
+            (self.ge is not None and value < self.ge)
+            or (self.le is not None and value > self.le)
+            or (self.choices is not None and value not in self.choices)
+        ):
             problems.add(key, f"expected {self.expected}, found {value}")
             return _BAD
         return value
@@ -797,9 +805,11 @@ def _read_params(problems, kind, extra):
         if isinstance(default, bool):
             check = _Bool()
         elif isinstance(default, int):
-            check = _Integer(ge=1)
+            check = _Integer(ge=1, le=MAX_VEHICLE_COUNT)
         elif isinstance(default, float):
-            check = _Number(ge=0)
+            # a zero mass cannot move and a zero slip velocity divides: those must be positive
+            positive = name.endswith("_mass") or name == "slip_velocity"
+            check = _Number(gt=0) if positive else _Number(ge=0)
         else:
             check = _String()
         checked = check(problems, key, value)
