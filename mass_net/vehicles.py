@@ -424,6 +424,11 @@ def tracked(
     first = builder.n_masses
     rb, rw = spec.ball_radius, spec.wheel_radius
     g = spec.groove / 2
+    if not g < rw + rb:
+        raise ValueError(
+            f"groove = {spec.groove:g} m: a track ball rests on both discs of a wheel only while groove < "
+            f"2 (wheel_radius + ball_radius) = {2 * (rw + rb):g} m"
+        )
     # the ball rests in the groove: its centre is rho from the axle, with
     # rho^2 + g^2 = (rw + rb)^2
     rho = np.sqrt((rw + rb) ** 2 - g**2)

@@ -85,7 +85,9 @@ Top level (required unless a default is given):
   are counts), a boolean field ``true`` or ``false``; numbers must be
   non-negative (they are lengths, masses, gains and coefficients), and the
   masses (``*_mass``) and ``slip_velocity`` positive. Omitted ones keep the
-  spec's defaults.
+  spec's defaults. A vehicle the builder cannot make of the values (a
+  tracked wheel's groove wider than its track balls can span) is refused
+  when its world is built, under the key ``vehicle``.
 
 ``[terrain]`` (required when ``dim = 3``, refused when ``dim = 2``):
 

@@ -203,6 +203,33 @@ def _rocks(scenario, surface):
     return np.asarray(centers), np.asarray(radii)
 
 
+def _build_vehicle(kind, builder, spec, **kwargs):
+    """:func:`mass_net.vehicles.build`, its refusal of the spec's values a :class:`WorldError` of ``vehicle``."""
+    try:
+        return vehicles.build(kind, builder, spec, **kwargs)
+    except ValueError as err:
+        raise WorldError("vehicle", f"{kind}: {err}") from None
+
+
+def _obstacle_grid_key(scenario, border, hull_radii):
+    """The key whose length most likely made the generalized obstacles' contact grid too large.
+
+    The grid spans the obstacle balls in cells of about half a ball radius, and
+    each cell lists the balls within a hull ball's reach (its radius plus the
+    safety distance) of it: a huge safety distance, hull ball (``hull_radii``)
+    or obstacle, or an obstacle far outside the channel's borders (``border``:
+    their ball centres) blows it up. (The grid also refuses a vehicle without hull balls.)
+    """
+    lo, hi = border.min(axis=0), border.max(axis=0)
+    hull = float(hull_radii.max()) if hull_radii.size else math.inf  # no hull balls at all: the vehicle's fault
+    blame = [(scenario.channel.safety_distance, "channel.safety_distance"), (hull, "vehicle")]
+    for i, obstacle in enumerate(scenario.obstacles):
+        center = np.asarray(obstacle.center, np.float64)
+        blame.append((obstacle.radius, f"obstacles[{i}].radius"))
+        blame.append((float(np.max(np.maximum(lo - center, center - hi))), f"obstacles[{i}].center"))
+    return max(blame)[1]
+
+
 def _start_height(vehicle, positions, surface, start):
     """Lift (m) that puts the wheels of ``vehicle``, built at ``positions`` at z = 0, just above the ground."""
     wheels = positions[vehicle.wheels]
@@ -237,7 +264,7 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         # the vehicle at ground level first: its wheel size sizes the terrain balls, its wheels' footprint the start
         probe_builder = NetworkBuilder(3)
         (x, y), heading = scenario.vehicle.start, scenario.vehicle.heading
-        probe = vehicles.build(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
+        probe = _build_vehicle(kind, probe_builder, spec, start=(x, y, 0.0), heading=heading)
         try:
             terrain = make_terrain(scenario, float(np.max(probe.wheel_radius)))
         except (ValueError, MemoryError) as err:
@@ -246,27 +273,34 @@ def build_world(scenario, *, smooth=False, settle=True) -> World:
         start = (x, y, z0)
     else:
         start = tuple(scenario.vehicle.start)
-    vehicle = vehicles.build(kind, b, spec, start=start, heading=scenario.vehicle.heading)
+    vehicle = _build_vehicle(kind, b, spec, start=start, heading=scenario.vehicle.heading)
     net = b.build()
     radii = np.asarray(net.params.radius, np.float64)
     hull = np.asarray([i for i in vehicle.masses if radii[i] > 0], np.int32)
     ch = scenario.channel
     rho = ch.ball_radius or 0.2
-    border = border_balls(ch.centerline, ch.half_width, rho)
+    try:
+        border = border_balls(ch.centerline, ch.half_width, rho)
+    except ValueError as err:
+        raise WorldError("channel", str(err)) from None
     real_c = np.asarray([o.center for o in scenario.obstacles], np.float64).reshape(-1, 2)
     real_r = np.asarray([o.radius for o in scenario.obstacles], np.float64)
-    obstacles = GeneralizedObstacles(
-        np.concatenate([border, real_c]),
-        np.concatenate([np.full(len(border), rho), real_r]),
-        np.concatenate([np.zeros(len(border), bool), np.ones(len(real_c), bool)]),
-        hull,
-        radii[hull],
-        safety_distance=ch.safety_distance,
-        stiffness=ch.stiffness,
-        damping=ch.damping,
-        smooth=smooth,
-        dim=dim,
-    )
+    try:
+        obstacles = GeneralizedObstacles(
+            np.concatenate([border, real_c]),
+            np.concatenate([np.full(len(border), rho), real_r]),
+            np.concatenate([np.zeros(len(border), bool), np.ones(len(real_c), bool)]),
+            hull,
+            radii[hull],
+            safety_distance=ch.safety_distance,
+            stiffness=ch.stiffness,
+            damping=ch.damping,
+            smooth=smooth,
+            dim=dim,
+        )
+    except ValueError as err:
+        key = _obstacle_grid_key(scenario, border, radii[hull])
+        raise WorldError(key, f"the generalized obstacles: {err}") from None
     hooks = [obstacles]
     k_extra, z_extra = obstacles.stability_terms(net.n_masses)
     contact = None

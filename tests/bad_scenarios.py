@@ -8,6 +8,11 @@ contains ``expected`` (for whole-file problems, key ``""``, whose message
 contains it). No case needs a file to exist: the files some of them name
 (``missing.obj``, ``missing.npy``, ...) are intentionally absent, so those
 cases may also report the missing file next to their own mistake.
+
+``BAD_WORLDS`` lists files of the same form that load, but whose world cannot
+be built: :func:`planning.world.build_world` raises a
+:class:`planning.world.WorldError` whose key is ``expected`` (``physplan
+check`` exits 2 naming it). Most were found by ``tests/test_fuzz_check.py``.
 """
 
 GOOD_2D = """\
@@ -165,4 +170,26 @@ BAD = [
     ("zero_subgoal_tolerance", _edit(_2D, "tolerance = 0.6", "tolerance = 0.0"), "subgoals[0].tolerance"),
     ("unknown_tune_method", _edit(_2D, 'method = "adam"', 'method = "sgd"'), "tune.method"),
     ("toml_syntax_error", _edit(_2D, "dim = 2", "dim = "), "line 3"),
+]
+
+_CENTERLINE_2D = "centerline = [[0.0, 0.0], [10.0, 0.0], [14.0, 4.0]]"
+
+BAD_WORLDS = [
+    (
+        "channel_too_long_for_its_border_balls",
+        _edit(_2D, _CENTERLINE_2D, "centerline = [[0.0, 0.0], [10.0, 0.0], [14.0, 4.0], [1e30, 4.0]]"),
+        "channel",
+    ),
+    ("channel_too_wide_for_its_border_balls", _edit(_2D, "half_width = 1.2", "half_width = 1e30"), "channel"),
+    ("obstacle_too_large_for_the_grid", _edit(_2D, "radius = 0.5", "radius = 1e30"), "obstacles[0].radius"),
+    (
+        "safety_distance_too_large_for_the_grid",
+        _edit(_2D, "safety_distance = 0.2", "safety_distance = 1e30"),
+        "channel.safety_distance",
+    ),
+    (
+        "tracked_groove_wider_than_its_wheels",
+        _edit(_3D, 'kind = "rover6"', 'kind = "tracked"\ngroove = 1.0'),
+        "vehicle",
+    ),
 ]

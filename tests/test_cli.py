@@ -11,7 +11,7 @@ import pytest
 
 from planning import cli, scenario
 from planning.evaluate import Evaluator
-from tests.bad_scenarios import BAD
+from tests.bad_scenarios import BAD, BAD_WORLDS
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -24,6 +24,17 @@ def test_bad_scenario_exits_2_naming_the_key_without_traceback(tmp_path, capsys,
     err = capsys.readouterr().err
     assert str(path) in err and expected in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("name, text, expected", BAD_WORLDS, ids=[case[0] for case in BAD_WORLDS])
+def test_world_that_cannot_be_built_exits_2_naming_the_key(tmp_path, capsys, name, text, expected):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    scenario.load(path)  # the file itself is valid
+    assert cli.main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"physplan: error: {path}: {expected}: " in err, err
+    assert "Traceback" not in err and "internal error" not in err
 
 
 def test_check_describes_the_world(capsys):
