@@ -16,11 +16,12 @@ a mutation the validator accepts), except when ``sim.settle`` is the mutated key
 1,120 cases take about 65 s on two cores. ``derandomize``: the same cases on
 every run; the deadline catches a case that takes long (a hang blocks the run).
 
-Left out or tolerated, until the terrain's memory budget (another branch) lands:
-a huge ``terrain.size`` or ``terrain.spacing`` (it would build a huge terrain);
-and a numpy ``RuntimeWarning`` (invalid value in cast) that
-``mass_net.contacts.ContactGrid`` prints before refusing an obstacle grid whose
-cell count overflows int64, so the error line is looked for on any line.
+Not generated: moderately large terrains (``terrain.size`` of 1e4 m, a
+``spacing`` of 1 mm), which allocate gigabytes until the terrain's memory budget
+(another branch) lands; 1e30 is refused at once. Tolerated: the numpy
+``RuntimeWarning`` (invalid value in cast) that ``mass_net.contacts.ContactGrid``
+prints before refusing a grid whose cell count overflows int64, so the error
+line is looked for on any line of stderr.
 """
 
 from __future__ import annotations
@@ -45,10 +46,6 @@ from planning import cli
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SHIPPED = sorted(p.name for p in EXAMPLES.glob("*.toml"))
 SCENARIO_FILES = ("corridor_train.toml", "hills_rover6.toml", "mesh_site.toml")
-
-# Keys whose huge values would build a huge terrain: the terrain's memory budget is being added in
-# another branch; until it lands, a 1e30 m patch (or a spacing that makes one) is left out of "huge".
-_NO_HUGE = {("terrain", "size"), ("terrain", "spacing")}
 
 _HUGE_FLOAT = 1e30
 _HUGE_INT = 2**62  # TOML integers are 64-bit
@@ -114,9 +111,10 @@ def choices(kind, path, value):
         options = list(_RETYPED) + ([str(value)] if _is_number(value) else [])  # a string where a number goes
         return [c for c in options if type(c) is not type(value)]
     if kind == "number":
+        # A terrain.size of 1e30 is refused before anything is allocated (numpy cannot size the grid);
+        # the sizes that would really allocate gigabytes (1e4 m) await the terrain's memory budget.
         huge = _HUGE_INT if isinstance(value, int) else _HUGE_FLOAT
-        options = [-abs(value) if value else -1, 0 * value, -huge, math.nan, math.inf, -math.inf]
-        return options + ([huge] if _table_path(path) not in _NO_HUGE else [])
+        return [-abs(value) if value else -1, 0 * value, huge, -huge, math.nan, math.inf, -math.inf]
     options = [value[:-1], value + [value[-1] if value else 1.0], [value], [], value[0] if value else 1.0]
     if value and all(isinstance(v, list) for v in value):
         options.append([x for v in value for x in v])  # flattened
