@@ -8,6 +8,11 @@ contains ``expected`` (for whole-file problems, key ``""``, whose message
 contains it). No case needs a file to exist: the files some of them name
 (``missing.obj``, ``missing.npy``, ...) are intentionally absent, so those
 cases may also report the missing file next to their own mistake.
+
+``BAD_WORLDS`` lists files of the same form that load, but whose world cannot
+be built: :func:`planning.world.build_world` raises a
+:class:`planning.world.WorldError` whose key is ``expected`` (``physplan
+check`` exits 2 naming it). Most were found by ``tests/test_fuzz_check.py``.
 """
 
 GOOD_2D = """\
@@ -104,6 +109,7 @@ BAD = [
     ("nan_dt", _edit(_2D, "dt = 0.001", "dt = nan"), "sim.dt"),
     ("dt_not_below_duration", _edit(_2D, _SIM_2D, "[sim]\ndt = 30.0\nduration = 20.0\n"), "sim.dt"),
     ("too_many_steps", _edit(_2D, _SIM_2D, "[sim]\ndt = 1e-6\nduration = 20.0\n"), "sim.duration"),
+    ("too_many_settle_steps", _edit(_3D, "settle = 0.5", "settle = 1e30"), "sim.settle"),
     ("zero_sample_every", _edit(_2D, "duration = 20.0\n", "duration = 20.0\nsample_every = 0\n"), "sim.sample_every"),
     ("unknown_precision", _edit(_2D, "duration = 20.0\n", 'duration = 20.0\nprecision = "float16"\n'), "sim.precision"),
     ("placements_count", _edit(_2D, "max_force = 120.0\n", "placements = [[10.0, 0.5]]\n"), "targets.placements"),
@@ -153,6 +159,9 @@ BAD = [
     ("tip_over_above_180", _edit(_2D, "heading = 0.0", "tip_over_deg = 200.0"), "vehicle.tip_over_deg"),
     ("unknown_vehicle_param", _edit(_2D, "heading = 0.0", "n_cart = 3"), "vehicle.n_cart"),
     ("float_vehicle_count", _edit(_2D, "heading = 0.0", "n_carts = 2.5"), "vehicle.n_carts"),
+    ("huge_vehicle_count", _edit(_2D, "heading = 0.0", "n_carts = 4611686018427387904"), "vehicle.n_carts"),
+    ("zero_vehicle_mass", _edit(_3D, 'kind = "rover6"', 'kind = "rover6"\nwheel_mass = 0.0'), "vehicle.wheel_mass"),
+    ("zero_vehicle_slip_velocity", _edit(_2D, "heading = 0.0", "slip_velocity = 0"), "vehicle.slip_velocity"),
     ("rigid6_locked", _edit(_3D, 'kind = "rover6"', 'kind = "rigid6"\nlocked = false'), "vehicle.locked"),
     ("unknown_table", _edit(_2D, "[sim]", "[simulation]"), "simulation"),
     ("vehicle_array_of_tables", _edit(_2D, "[vehicle]", "[[vehicle]]"), "vehicle"),
@@ -161,4 +170,30 @@ BAD = [
     ("zero_subgoal_tolerance", _edit(_2D, "tolerance = 0.6", "tolerance = 0.0"), "subgoals[0].tolerance"),
     ("unknown_tune_method", _edit(_2D, 'method = "adam"', 'method = "sgd"'), "tune.method"),
     ("toml_syntax_error", _edit(_2D, "dim = 2", "dim = "), "line 3"),
+]
+
+_CENTERLINE_2D = "centerline = [[0.0, 0.0], [10.0, 0.0], [14.0, 4.0]]"
+# GOOD_2D's train starts with its rear carts behind the channel's first point (the start check refuses
+# it when the world is built); these cases need a world that gets past the start, to fail further on
+_2D_BUILT = _edit(_2D, _CENTERLINE_2D, "centerline = [[-6.0, 0.0], [10.0, 0.0], [14.0, 4.0]]")
+
+BAD_WORLDS = [
+    (
+        "channel_too_long_for_its_border_balls",
+        _edit(_2D_BUILT, "[14.0, 4.0]]", "[14.0, 4.0], [1e30, 4.0]]"),
+        "channel",
+    ),
+    ("channel_too_wide_for_its_border_balls", _edit(_2D_BUILT, "half_width = 1.2", "half_width = 1e30"), "channel"),
+    # a huge obstacle or safety distance swallows the start: the start check names it first
+    ("obstacle_too_large_for_the_start", _edit(_2D_BUILT, "radius = 0.5", "radius = 1e30"), "vehicle.start"),
+    (
+        "safety_distance_too_large_for_the_start",
+        _edit(_2D_BUILT, "safety_distance = 0.2", "safety_distance = 1e30"),
+        "vehicle.start",
+    ),
+    (
+        "tracked_groove_wider_than_its_wheels",
+        _edit(_3D, 'kind = "rover6"', 'kind = "tracked"\ngroove = 1.0'),
+        "vehicle",
+    ),
 ]
