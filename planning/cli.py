@@ -330,13 +330,6 @@ def _ensemble_of(args, world, path):
     from planning.ensemble import Ensemble
     from planning.world import WorldError
 
-    if args.ensemble < 1:
-        raise BadInput(f"--ensemble must be at least 1, got {args.ensemble}")
-    if world.scenario.uncertainty is None:
-        raise BadInput(
-            f"{path}: --ensemble needs an [uncertainty] table naming what is uncertain "
-            "(see planning/uncertainty.py or the README), and the scenario has none"
-        )
     try:
         return Ensemble.sample(world, args.ensemble, args.ensemble_seed)
     except WorldError as err:
@@ -360,8 +353,7 @@ def cmd_evaluate(args):
         raise BadInput(f"--batch-size must be at least 1, got {args.batch_size}")
     if args.record_every is not None and not args.record_every > 0:
         raise BadInput(f"--record-every must be positive, got {args.record_every}")
-    if not 0.0 <= args.min_success_probability <= 1.0:
-        raise BadInput(f"--min-success-probability must lie in [0, 1], got {args.min_success_probability}")
+    _check_ensemble_options(args, scn, path)
     if args.ensemble is not None and args.trajectories:
         raise BadInput("--trajectories records nominal rollouts only; drop --ensemble to record them")
     record_every = args.record_every if args.trajectories else None
@@ -516,13 +508,7 @@ def cmd_tune(args):
         raise BadInput(f"--starts must be at least 1, got {args.starts}")
     if args.iters is not None and args.iters < 1:
         raise BadInput(f"--iters must be at least 1, got {args.iters}")
-    if args.ensemble is not None:
-        if args.ensemble < 1:
-            raise BadInput(f"--ensemble must be at least 1, got {args.ensemble}")
-        if scn.uncertainty is None:
-            raise BadInput(f"{path}: --ensemble needs an [uncertainty] table naming what is uncertain, and it has none")
-    if not 0.0 <= args.min_success_probability <= 1.0:
-        raise BadInput(f"--min-success-probability must lie in [0, 1], got {args.min_success_probability}")
+    _check_ensemble_options(args, scn, path)
     initial = None
     if args.initial:
         initial = load_placements(args.initial, scn.placements.shape[0])[0]
@@ -595,6 +581,28 @@ def _placement_options(p):
     p.add_argument("--batch-size", type=int, default=256, metavar="B", help="plans per compiled chunk")
 
 
+def _ensemble_options(p, what, success):
+    p.add_argument("--ensemble", type=int, metavar="N", help=what)
+    p.add_argument("--ensemble-seed", type=int, default=0, metavar="S", help="seed of the sampled worlds (default 0)")
+    helped = f"with --ensemble, {success} (default 0.9)"
+    p.add_argument("--min-success-probability", type=float, default=0.9, metavar="P", help=helped)
+
+
+def _check_ensemble_options(args, scn, path):
+    """Refuse (exit 2) an ensemble the scenario cannot sample, or a probability outside [0, 1]."""
+    if not 0.0 <= args.min_success_probability <= 1.0:
+        raise BadInput(f"--min-success-probability must lie in [0, 1], got {args.min_success_probability}")
+    if args.ensemble is None:
+        return
+    if args.ensemble < 1:
+        raise BadInput(f"--ensemble must be at least 1, got {args.ensemble}")
+    if scn.uncertainty is None:
+        raise BadInput(
+            f"{path}: --ensemble needs an [uncertainty] table naming what is uncertain "
+            "(see planning/uncertainty.py or the README), and the scenario has none"
+        )
+
+
 def _cache_option(p):
     p.add_argument(
         "--no-cache",
@@ -630,20 +638,11 @@ def build_parser():
     ev.add_argument("--trajectories", metavar="FILE", help="recorded vehicle positions (.npz)")
     ev.add_argument("--record-every", type=float, metavar="S", help="seconds between recorded frames (default 0.1)")
     ev.add_argument("--resume", action="store_true", help="continue an interrupted run from --out")
-    ev.add_argument(
-        "--ensemble",
-        type=int,
-        metavar="N",
-        help="run every plan in N worlds sampled from the scenario's [uncertainty] table; "
+    _ensemble_options(
+        ev,
+        "run every plan in N worlds sampled from the scenario's [uncertainty] table; "
         "--batch-size then counts rollouts (plans x N)",
-    )
-    ev.add_argument("--ensemble-seed", type=int, default=0, metavar="S", help="seed of the sampled worlds (default 0)")
-    ev.add_argument(
-        "--min-success-probability",
-        type=float,
-        default=0.9,
-        metavar="P",
-        help="with --ensemble, a plan succeeds when it passes in at least this share of the worlds (default 0.9)",
+        "a plan succeeds when it passes in at least this share of the worlds",
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     add_memory_option(ev)
@@ -668,20 +667,11 @@ def build_parser():
         help="stop at the first iterate the exact laws judge a success (with --ensemble: whose success "
         "probability reaches --min-success-probability) instead of running every iteration",
     )
-    tn.add_argument(
-        "--ensemble",
-        type=int,
-        metavar="N",
-        help="robust tuning: the mean objective over N worlds sampled from the scenario's [uncertainty] table, "
+    _ensemble_options(
+        tn,
+        "robust tuning: the mean objective over N worlds sampled from the scenario's [uncertainty] table, "
         "iterates judged by their success probability",
-    )
-    tn.add_argument("--ensemble-seed", type=int, default=0, metavar="S", help="seed of the sampled worlds (default 0)")
-    tn.add_argument(
-        "--min-success-probability",
-        type=float,
-        default=0.9,
-        metavar="P",
-        help="with --ensemble, the success probability an iterate needs to succeed (default 0.9)",
+        "the success probability an iterate needs to succeed",
     )
     tn.add_argument("--quiet", action="store_true", help="no progress bar")
     add_memory_option(tn)
