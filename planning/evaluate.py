@@ -41,7 +41,7 @@ class PlanRecords:
       positions: ``(batch, n_records, n_vehicle_masses, dim)`` m, the vehicle's masses in order, in the
         world's frame (:attr:`~planning.world.World.origin` from the file's; see :meth:`in_file_frame`).
       masses: indices of those masses in the network.
-      origin: ``(2,)`` m, the world's local origin in the file's frame (zero near the file's origin).
+      origin: ``(2,)`` or ``(3,)`` m, the world's local origin in the file's frame (zero near the file's origin).
     """
 
     def __init__(self, time, positions, masses, origin=(0.0, 0.0)):
@@ -53,7 +53,7 @@ class PlanRecords:
     def in_file_frame(self) -> np.ndarray:
         """``positions`` in the scenario file's coordinates (float64)."""
         shift = np.zeros(self.positions.shape[-1])
-        shift[:2] = self.origin
+        shift[: self.origin.size] = self.origin
         return np.asarray(self.positions, np.float64) + shift
 
 
@@ -279,7 +279,7 @@ class Evaluator:
         k = placements.shape[0]
         if not 0 < k <= self.batch_size:
             raise ValueError(f"a chunk holds 1 to {self.batch_size} placements, got {k}")
-        args = self._inputs(placements - self.world.origin)  # the file's frame to the world's
+        args = self._inputs(placements - self.world.origin[:2])  # the file's frame to the world's
         if self._compiled is None:
             grid = None if self.ensemble is None else self.ensemble.relief_grid
             self._compiled, self.compile_s = compiled_run(self.world, args, self.n_samples, self.record_every, grid)

@@ -11,9 +11,10 @@ back at the boundary (:class:`~planning.evaluate.Evaluator`), so a user sees
 only the file's coordinates. A plan near its origin keeps the file's frame
 (origin zero): the same bits as before.
 
-Heights are not recentred: a terrain file whose heights are kilometres from
-zero keeps them (float32 resolves 0.1 mm at 2 km; the horizontal frame is
-what loses motion).
+Heights too: a terrain whose balls lie kilometres above or below zero (a
+DEM in metres above the sea) is lowered by its median height rounded to
+100 m (:func:`vertical_origin`): float32 resolves 0.1 mm at 2 km, the scale
+of a wheel's contact depth, and 0.1 um near zero.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["FAR", "local_origin", "shifted", "shifted_surface"]
+__all__ = ["FAR", "local_origin", "lowered", "shifted", "shifted_surface", "vertical_origin"]
 
 FAR = 1000.0
 """m: a plan with a point farther than this from the file's origin is recentred."""
@@ -66,17 +67,34 @@ def shifted(scenario, offset):
 
 
 def shifted_surface(surface, offset):
-    """A terrain surface (:class:`mass_net.terrain.Surface`) less ``offset`` ``(dx, dy)`` (m) horizontally."""
+    """A terrain surface (:class:`mass_net.terrain.Surface`) less ``offset`` ``(dx, dy)`` or ``(dx, dy, dz)`` (m)."""
     offset = np.asarray(offset, np.float64)
     if not np.any(offset):
         return surface
     vertices = np.asarray(surface.vertices, np.float64).copy()
-    vertices[:, :2] -= offset
+    vertices[:, : offset.size] -= offset
     changes = {"vertices": vertices}
     if surface.origin is not None:
-        changes["origin"] = _moved(surface.origin, offset)
+        changes["origin"] = _moved(surface.origin, offset[:2])
+    if surface.heights is not None and offset.size == 3:
+        changes["heights"] = np.asarray(surface.heights, np.float64) - offset[2]
     if surface.rocks is not None:
         rocks = np.asarray(surface.rocks, np.float64).copy()
-        rocks[:, :2] -= offset
+        rocks[:, :2] -= offset[:2]
         changes["rocks"] = rocks
     return dataclasses.replace(surface, **changes)
+
+
+def vertical_origin(terrain) -> float:
+    """The height (m) a terrain is lowered by: its balls' median height rounded to 100 m, if beyond :data:`FAR`."""
+    middle = float(np.median(np.asarray(terrain.centers, np.float64)[:, 2]))
+    return 0.0 if abs(middle) <= FAR else float(np.round(middle / _ROUND) * _ROUND)
+
+
+def lowered(terrain, dz):
+    """A terrain (:class:`mass_net.terrain.Terrain`: its balls and surface) moved down by ``dz`` (m)."""
+    if not dz:
+        return terrain
+    centers = np.asarray(terrain.centers, np.float64).copy()
+    centers[:, 2] -= dz
+    return dataclasses.replace(terrain, centers=centers, surface=shifted_surface(terrain.surface, (0.0, 0.0, dz)))

@@ -54,7 +54,7 @@ class WorldEnvironment:
         if placements is None:  # the world's scenario is in the world's frame already
             placements = s.placements if s.placements is not None else [g.position for g in s.subgoals]
         else:  # given in the scenario file's frame (planning.frame)
-            placements = np.asarray(placements, np.float64) - world.origin
+            placements = np.asarray(placements, np.float64) - world.origin[:2]
         self.placements = np.asarray(placements, np.float64).reshape(-1, 2)
         self.driven = int(driven)
         self.dt = world.dt

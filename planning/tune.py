@@ -208,7 +208,7 @@ class Objective:
     # -- host -----------------------------------------------------------------------------------
     def _inputs(self, placements):
         """Placements in the file's frame to the world's (:mod:`planning.frame`), on the devices."""
-        pl = jnp.asarray(np.asarray(placements, np.float64) - self.world.origin, self.world.dtype)
+        pl = jnp.asarray(np.asarray(placements, np.float64) - self.world.origin[:2], self.world.dtype)
         return parallel.shard_batch(pl, self.batch)
 
     def value_and_grad(self, placements):

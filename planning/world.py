@@ -67,9 +67,10 @@ class World:
       hull: indices of the vehicle's hull masses (radius > 0), which obstacles and the channel act on.
       hull_radii: their radii (m).
       smooth: the smooth laws and soft switching (for gradients).
-      origin: ``(2,)`` m, the world's local origin in the scenario file's frame (:mod:`planning.frame`):
-        zero for a plan near the file's origin; ``scenario`` and every position of the world are in the
-        local frame, placements given to an :class:`~planning.evaluate.Evaluator` in the file's.
+      origin: ``(dim,)`` m, the world's local origin in the scenario file's frame (:mod:`planning.frame`):
+        zero for a plan near the file's origin (and, in 3-D, a terrain near zero height); ``scenario``
+        and every position of the world are in the local frame, placements given to an
+        :class:`~planning.evaluate.Evaluator` in the file's.
       memory_budget: the :class:`~mass_net.memory.Budget` it was built under, ``held``
         the bytes of its terrain and contact tables (what a chunk of plans is checked beside).
     """
@@ -417,6 +418,9 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         except (ValueError, MemoryError) as err:
             raise WorldError("terrain", str(err)) from None
         budget = budget.holding(terrain.nbytes)
+        dz = frame.vertical_origin(terrain)  # a DEM far above (or below) zero is lowered to it
+        terrain = frame.lowered(terrain, dz)
+        origin = np.array([*origin, dz])
         z0 = _start_height(probe, probe_builder.positions(), terrain.surface, (x, y))
         start = (x, y, z0)
     else:

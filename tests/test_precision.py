@@ -79,3 +79,34 @@ def test_a_plan_in_geographic_coordinates_runs_as_it_does_at_the_origin():
     np.testing.assert_array_equal(rec_far.in_file_frame(), rec_near.in_file_frame() + offset)
     # without the local frame, float32 at 4,100 km (ulp 0.5 m) would not move the train at all
     assert np.spacing(np.float32(4_100_200.0)) > 0.1
+
+
+def test_a_dem_in_geographic_coordinates_and_metres_above_the_sea_runs_as_at_the_origin(tmp_path):
+    """rover6 on a heightfield 512 km east, 4,100 km north and 2,000 m up: lowered and recentred, the same run."""
+    import dataclasses
+    from pathlib import Path
+
+    from mass_net import terrain as terrain_lib
+    from planning import scenario
+    from planning.evaluate import Evaluator
+    from planning.world import build_world
+
+    scn = scenario.load(Path(__file__).resolve().parent.parent / "examples" / "hills_rover6.toml")
+    scn = dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=1.0), uncertainty=None)
+    ground = terrain_lib.hills((13.0, 7.0), 0.4, seed=3, origin=(-6.0, -3.5), spacing=0.05)
+    offset = np.array([512_300.0, 4_100_200.0])
+    runs = []
+    for shift, up, name in ((np.zeros(2), 0.0, "near.npz"), (offset, 2000.0, "far.npz")):
+        corner = np.asarray(ground.origin) + shift
+        np.savez(tmp_path / name, z=ground.heights + up, spacing=ground.spacing, origin=corner)
+        terrain = dataclasses.replace(scn.terrain, source="heightfield", file=tmp_path / name, origin=None)
+        here = _moved(dataclasses.replace(scn, terrain=terrain), shift)
+        world = build_world(here)
+        (m,), rec = Evaluator(world, batch_size=1, record_every=0.5).chunk(here.placements[None])
+        runs.append((world, m, rec))
+    (_, near, near_rec), (far_world, far, far_rec) = runs
+    np.testing.assert_array_equal(far_world.origin, [*offset, 2000.0])
+    assert far["path_length"] > 0.3 and not far["diverged"]
+    for key in ("path_length", "final_distance", "max_tilt_deg", "all_wheels_contact_fraction"):
+        assert far[key] == pytest.approx(near[key], rel=1e-3, abs=1e-4), key
+    np.testing.assert_allclose(far_rec.in_file_frame(), near_rec.in_file_frame() + [*offset, 2000.0], atol=1e-3)
