@@ -33,16 +33,16 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.cli import (
+from planning.cli_support import (
     EXIT_OK,
     BadInput,
-    _json_clean,
-    _load_scenario,
-    _scenario_path,
     add_memory_option,
     atomic_write,
+    json_clean,
+    load_scenario,
     make_world,
     memory_budget,
+    scenario_path,
 )
 
 __all__ = ["add_parser", "load_gesture"]
@@ -100,7 +100,7 @@ def cmd_analyze(args):
         analysis.z_width_plot(k, b, passive, args.z_width, device=dev)
         out["simulated_max_passive_stiffness_n_per_m"] = float(k[passive[:, 0]].max()) if passive[:, 0].any() else 0.0
     if args.json:
-        print(json.dumps(_json_clean(out)))
+        print(json.dumps(json_clean(out)))
     else:
         print(dev.describe())
         print(f"  force bandwidth into the hand   {out['bandwidth_hz']:.0f} Hz")
@@ -260,8 +260,8 @@ def _teleop_setup(args, world, config):
 def cmd_teleop(args):
     from planning import teleop as teleop_lib
 
-    path = _scenario_path(args.scenario)
-    scn = _load_scenario(args.scenario)
+    path = scenario_path(args.scenario)
+    scn = load_scenario(args.scenario)
     config = _device_config(args.device)
     if args.gesture and args.auto:
         raise BadInput("choose one of --gesture FILE and --auto")
@@ -301,7 +301,7 @@ def cmd_teleop(args):
     for row in zip(tr["time"], *tr["felt_force"].T, *tr["handle"].T, *tr["target"].T):
         lines.append(",".join(f"{v:.6g}" for v in row))
     atomic_write(out / "felt_force.csv", "\n".join(lines) + "\n")
-    atomic_write(out / "teleop.json", json.dumps(_json_clean(summary), indent=1))
+    atomic_write(out / "teleop.json", json.dumps(json_clean(summary), indent=1))
     teleop_plot(world, result, out / "teleop.png")
     m = result.metrics
     if not summary["device_finite"]:
@@ -406,8 +406,8 @@ def cmd_tune_gains(args):
 
     from haptics import analysis
 
-    path = _scenario_path(args.scenario)
-    scn = _load_scenario(args.scenario)
+    path = scenario_path(args.scenario)
+    scn = load_scenario(args.scenario)
     config = _device_config(args.device)
     if args.operators < 1:
         raise BadInput(f"--operators must be at least 1, got {args.operators}")
@@ -451,7 +451,7 @@ def cmd_tune_gains(args):
         "history": result["history"],
     }
     if args.report:
-        atomic_write(args.report, json.dumps(_json_clean(report), indent=1))
+        atomic_write(args.report, json.dumps(json_clean(report), indent=1))
     if args.out:
         doc = {
             "schema": 1,
