@@ -112,8 +112,13 @@ class Ensemble:
 
     def check(self) -> stability.StabilityReport:
         """Check the time step in every sampled world; the least stable one's report. Raises :class:`WorldError`."""
-        reports = []
+        # only what enters the bound (start offsets do not): samples alike are checked once
+        laws = [n for n in ("mass_scale", "target_stiffness", *_GROUND) if n in self.samples.values]
+        first = {}
         for k in range(self.n):
+            first.setdefault(tuple(float(self.samples.values[n][k]) for n in laws), k)
+        reports = []
+        for k in first.values():
             try:
                 reports.append(self._check_sample(k))
             except ValueError as err:
