@@ -33,6 +33,7 @@ Plots (:func:`bode_plot`, :func:`z_width_plot`) need matplotlib.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import jax
@@ -41,6 +42,7 @@ import numpy as np
 
 from haptics import coupling as coupling_lib
 from haptics.operator import Hand
+from mass_net.files import atomic_target
 
 __all__ = [
     "bandwidth",
@@ -494,16 +496,7 @@ def z_width_plot(stiffness, damping, passive, path=None, *, device=None):
 
 
 def _save(fig, path):
-    import os
-    import tempfile
-
-    path = os.fspath(path)
-    ext = os.path.splitext(path)[1] or ".png"
-    fd, tmp = tempfile.mkstemp(suffix=ext, dir=os.path.dirname(os.path.abspath(path)))
-    os.close(fd)
-    try:
+    """``fig`` to the image file ``path`` (its format from the suffix; none: PNG), atomically."""
+    suffix = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_target(path, suffix=suffix) as tmp:
         fig.savefig(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)

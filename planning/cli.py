@@ -29,6 +29,7 @@ import sys
 
 import numpy as np
 
+from mass_net.files import write_atomic
 from planning.cli_support import (
     DEFAULT_SCENARIO,
     EXIT_BAD_INPUT,
@@ -36,7 +37,6 @@ from planning.cli_support import (
     EXIT_OK,
     BadInput,
     add_memory_option,
-    atomic_write,
     check_ensemble_options,
     enable_precision,
     ensemble_options,
@@ -141,7 +141,7 @@ def cmd_tune(args):
     bar.close()
     report = result.report()
     if args.report:
-        atomic_write(args.report, json.dumps(json_clean(report), indent=1))
+        write_atomic(args.report, json.dumps(json_clean(report), indent=1))
     if args.out:
         try:
             scenario_lib.dump(scn, args.out, placements=np.asarray(result.best_placement))

@@ -9,11 +9,8 @@ take (placements, ensembles, ``--max-memory``).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
-import tempfile
 from importlib import resources
 from pathlib import Path
 
@@ -26,7 +23,6 @@ __all__ = [
     "EXIT_OK",
     "BadInput",
     "add_memory_option",
-    "atomic_write",
     "check_ensemble_options",
     "enable_precision",
     "ensemble_options",
@@ -51,23 +47,6 @@ class BadInput(Exception):
 
 
 # -- files -----------------------------------------------------------------------------------------
-
-
-def atomic_write(path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def json_clean(value):

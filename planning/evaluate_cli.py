@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from mass_net.files import write_atomic
 from planning.cli_support import (
     EXIT_OK,
     BadInput,
-    atomic_write,
     check_ensemble_options,
     json_clean,
     load_scenario,
@@ -222,18 +222,18 @@ def cmd_evaluate(args):
             parts.mkdir(parents=True, exist_ok=True)
             buf = io.BytesIO()
             np.savez(buf, positions=records.in_file_frame(), time=records.time, masses=records.masses)
-            atomic_write(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
+            write_atomic(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
         if out is not None:
-            atomic_write(out, json.dumps(json_clean(document(False)), indent=1))
+            write_atomic(out, json.dumps(json_clean(document(False)), indent=1))
         bar.set_postfix(success=f"{summarize_plans(plans)['success_rate']:.2f}")
         bar.update(len(metrics))
     bar.close()
     wall = time.perf_counter() - t0
     result = document(True)
     if out is not None:
-        atomic_write(out, json.dumps(json_clean(result), indent=1))
+        write_atomic(out, json.dumps(json_clean(result), indent=1))
     if args.csv:
-        atomic_write(args.csv, _csv_text(plans))
+        write_atomic(args.csv, _csv_text(plans))
     if parts is not None:
         chunks = sorted(parts.glob("chunk_*.npz"))
         loaded = [np.load(c) for c in chunks]
@@ -246,7 +246,7 @@ def cmd_evaluate(args):
             placements=placements,
             success=np.array([p["success"] for p in plans]),
         )
-        atomic_write(args.trajectories, buf.getvalue())
+        write_atomic(args.trajectories, buf.getvalue())
         shutil.rmtree(parts)
     print(f"{scn.name}: {path}")
     table = _summary_table if ensemble is None else _ensemble_table

@@ -33,11 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mass_net.files import write_atomic
 from planning.cli_support import (
     EXIT_OK,
     BadInput,
     add_memory_option,
-    atomic_write,
     json_clean,
     load_scenario,
     make_world,
@@ -296,12 +296,12 @@ def cmd_teleop(args):
     tr = result.trace
     buf = io.BytesIO()
     np.savez_compressed(buf, **tr)
-    atomic_write(out / "trace.npz", buf.getvalue())
+    write_atomic(out / "trace.npz", buf.getvalue())
     lines = ["time_s,felt_x_n,felt_y_n,handle_x_m,handle_y_m,target_x_m,target_y_m"]
     for row in zip(tr["time"], *tr["felt_force"].T, *tr["handle"].T, *tr["target"].T):
         lines.append(",".join(f"{v:.6g}" for v in row))
-    atomic_write(out / "felt_force.csv", "\n".join(lines) + "\n")
-    atomic_write(out / "teleop.json", json.dumps(json_clean(summary), indent=1))
+    write_atomic(out / "felt_force.csv", "\n".join(lines) + "\n")
+    write_atomic(out / "teleop.json", json.dumps(json_clean(summary), indent=1))
     teleop_plot(world, result, out / "teleop.png")
     m = result.metrics
     if not summary["device_finite"]:
@@ -451,7 +451,7 @@ def cmd_tune_gains(args):
         "history": result["history"],
     }
     if args.report:
-        atomic_write(args.report, json.dumps(json_clean(report), indent=1))
+        write_atomic(args.report, json.dumps(json_clean(report), indent=1))
     if args.out:
         doc = {
             "schema": 1,
@@ -464,7 +464,7 @@ def cmd_tune_gains(args):
         }
         doc["coupling"] = _coupling_dict(tuned)
         doc["workspace"] = report["workspace"]
-        atomic_write(args.out, "# written by physplan haptics tune-gains\n" + tomli_w.dumps(doc))
+        write_atomic(args.out, "# written by physplan haptics tune-gains\n" + tomli_w.dumps(doc))
     print(
         f"{scn.name}: coupling tuned over {args.operators} randomized operators ({config.device.name}, "
         f"{config.device.haptic_rate:g} Hz)"

@@ -42,7 +42,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import secrets
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +52,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from PIL import Image
+
+from mass_net.files import atomic_target
 
 __all__ = ["ANIMATION_FORMATS", "STILL_FORMATS", "render"]
 
@@ -656,22 +657,18 @@ def render(world, out, *, metrics=None, records=None, placements=None, title=Non
 
     plot = _Plot(world, metrics, records, placements, title, int(max_plans), animated)
     out = Path(os.path.abspath(out))
-    tmp = out.with_name(f".{out.stem}.{secrets.token_hex(4)}.tmp{suffix}")
     try:
-        if animated:
-            writer, dpi = (_GifWriter(fps=fps), 80) if suffix == ".gif" else (_Mp4Writer(fps), 100)
-            plot.fig.set_dpi(dpi)
-            with writer.saving(plot.fig, str(tmp), dpi):
-                plot.background()  # after setup, which may round the figure's size for the codec
-                for i in range(len(plot.time)):
-                    plot.frame(i)
-                    writer.grab_frame()
-        else:
-            plot.fig.savefig(tmp, format=suffix[1:], dpi=120)
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        with atomic_target(out) as tmp:
+            if animated:
+                writer, dpi = (_GifWriter(fps=fps), 80) if suffix == ".gif" else (_Mp4Writer(fps), 100)
+                plot.fig.set_dpi(dpi)
+                with writer.saving(plot.fig, str(tmp), dpi):
+                    plot.background()  # after setup, which may round the figure's size for the codec
+                    for i in range(len(plot.time)):
+                        plot.frame(i)
+                        writer.grab_frame()
+            else:
+                plot.fig.savefig(tmp, format=suffix[1:], dpi=120)
     finally:
         plot.fig.clear()
     return out

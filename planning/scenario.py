@@ -177,7 +177,6 @@ import itertools
 import math
 import os
 import re
-import secrets
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -186,6 +185,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import tomli_w
 
+from mass_net.files import write_atomic
 from planning import uncertainty as uncertainty_lib
 
 __all__ = [
@@ -1199,9 +1199,8 @@ def with_placements(scenario: Scenario, placements) -> Scenario:
 def dump(scenario: Scenario, path, *, placements=None) -> None:
     """Write ``scenario`` to the TOML file ``path``, atomically.
 
-    The text goes to a temporary file in the same folder, which then replaces
-    ``path`` (``os.replace``), so ``path`` is either the old file or the whole
-    new one; the temporary file is removed on any failure. ``placements``
+    Through :func:`mass_net.files.write_atomic`: ``path`` is either the old
+    file or the whole new one (a missing folder is made). ``placements``
     ``(n_subgoals, 2)`` (m), when given, replaces ``targets.placements``. The
     terrain file is written relative to the new file's folder.
 
@@ -1212,17 +1211,8 @@ def dump(scenario: Scenario, path, *, placements=None) -> None:
         scenario = with_placements(scenario, placements)
     path = Path(os.path.abspath(Path(path).expanduser()))
     data = to_dict(scenario, relative_to=path.parent)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    header = f"# physplan scenario, schema {SCHEMA_VERSION} (written by planning.scenario.dump)\n"
     try:
-        # os.open applies the umask, as a plain open would (tempfile would make it 0600)
-        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), "wb") as handle:
-            handle.write(f"# physplan scenario, schema {SCHEMA_VERSION} (written by planning.scenario.dump)\n".encode())
-            handle.write(_compact(tomli_w.dumps(data)).encode())
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException as error:
-        tmp.unlink(missing_ok=True)
-        if isinstance(error, OSError):
-            raise ScenarioError(path, [Problem("", f"could not be written: {error}")]) from error
-        raise
+        write_atomic(path, header + _compact(tomli_w.dumps(data)))
+    except OSError as error:
+        raise ScenarioError(path, [Problem("", f"could not be written: {error}")]) from error

@@ -53,6 +53,7 @@ import numpy as np
 import optax
 
 from mass_net import parallel
+from mass_net.files import atomic_target
 from planning import targets as targets_lib
 from planning.ensemble import Ensemble
 from planning.evaluate import Evaluator, rollout_plans
@@ -434,8 +435,6 @@ def tune(
 
 def plot_history(results, out):
     """Loss and exact-law success rate against rollouts, one line per result (method); written atomically."""
-    import os
-    import tempfile
     from pathlib import Path
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -454,12 +453,6 @@ def plot_history(results, out):
     for ax in (ax_loss, ax_ok):
         ax.grid(alpha=0.3)
         ax.legend()
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent or ".")
-    os.close(fd)
-    try:
+    with atomic_target(out) as tmp:
         fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return out

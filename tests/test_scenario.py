@@ -333,9 +333,12 @@ def test_dump_writes_points_on_one_line(tmp_path):
     assert "centerline = [\n    [0.0, 0.0],\n    [10.0, 0.0],\n    [14.0, 4.0],\n]\n" in text
 
 
-def test_dump_into_a_missing_folder_is_a_scenario_error(tmp_path):
+def test_dump_where_no_folder_can_be_made_is_a_scenario_error(tmp_path):
+    (tmp_path / "a_file").write_text("in the way")
     with pytest.raises(ScenarioError, match="could not be written"):
-        scenario.dump(scenario.loads(GOOD_2D), tmp_path / "nowhere" / "plan.toml")
+        scenario.dump(scenario.loads(GOOD_2D), tmp_path / "a_file" / "plan.toml")
+    scenario.dump(scenario.loads(GOOD_2D), tmp_path / "new" / "plan.toml")  # a missing folder is made, as for results
+    assert scenario.load(tmp_path / "new" / "plan.toml").name == scenario.loads(GOOD_2D).name
 
 
 @pytest.mark.parametrize(
