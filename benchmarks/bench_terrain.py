@@ -111,7 +111,7 @@ def bench(balls_per_side, batch, steps, repeats, nearest=NEAREST):
     wall = statistics.median(walls)
     frames = traj.position.reshape((-1,) + traj.position.shape[2:])
     vel = traj.velocity.reshape(frames.shape)
-    touching = hook.in_contact(integrate._to_kernel(frames), integrate._to_kernel(vel))
+    touching = hook.in_contact(integrate.to_kernel(frames), integrate.to_kernel(vel))
     return {
         "case": f"rover6/hills{balls_per_side}/batch{batch}",
         "vehicle": "rover6",

@@ -44,13 +44,18 @@ from mass_net._dataclass import pytree_dataclass
 
 __all__ = [
     "Hooks",
+    "KernelState",
     "State",
     "Trajectory",
     "Verlet",
+    "advance",
     "batch_rollout",
+    "from_kernel",
+    "kernel_params",
     "kinetic_energy",
     "momentum",
     "rollout",
+    "to_kernel",
     "verlet",
 ]
 
@@ -99,6 +104,59 @@ class State:
 
 
 @pytree_dataclass
+class KernelState:
+    """The two-step state in the kernel layout, what :meth:`Verlet.kernel_step` carries.
+
+    Attributes:
+      position: ``(dim, n_masses, *batch)`` x_n (m), the batch axes innermost.
+      displacement: ``(dim, n_masses, *batch)`` d_n = x_n - x_(n-1) (m).
+      step: ``(*batch)`` int32, steps taken.
+      first_bad_step: ``(*batch)`` int32, as in :class:`State`.
+      flags: ``(*batch)`` int32 bit set, as in :class:`State`.
+    """
+
+    position: jnp.ndarray
+    displacement: jnp.ndarray
+    step: jnp.ndarray
+    first_bad_step: jnp.ndarray
+    flags: jnp.ndarray
+
+    @classmethod
+    def at_rest(cls, x) -> KernelState:
+        """At rest at kernel positions ``x`` ``(dim, n, *batch)`` (m)."""
+        batch = x.shape[2:]
+        return cls(
+            x,
+            jnp.zeros_like(x),
+            jnp.zeros(batch, jnp.int32),
+            -jnp.ones(batch, jnp.int32),
+            jnp.zeros(batch, jnp.int32),
+        )
+
+    @classmethod
+    def from_state(cls, state: State) -> KernelState:
+        """A :class:`State` (public layout) in the kernel layout."""
+        return cls(
+            to_kernel(state.position),
+            to_kernel(state.displacement),
+            state.step,
+            state.first_bad_step,
+            state.flags,
+        )
+
+    def to_state(self) -> State:
+        """This state in the public layout."""
+        return State(
+            from_kernel(self.position), from_kernel(self.displacement), self.step, self.first_bad_step, self.flags
+        )
+
+    @property
+    def diverged(self):
+        """bool (per rollout): a NaN, an Inf or an overflow appeared."""
+        return self.first_bad_step >= 0
+
+
+@pytree_dataclass
 class Trajectory:
     """Positions recorded every ``every`` steps.
 
@@ -113,14 +171,14 @@ class Trajectory:
     step: jnp.ndarray
 
 
-def _to_kernel(x):
-    """``(*batch, n, dim)`` -> ``(dim, n, *batch)``."""
+def to_kernel(x):
+    """``(*batch, n, dim)`` -> ``(dim, n, *batch)``: public positions to the kernel layout."""
     nb = x.ndim - 2
     return jnp.transpose(x, (nb + 1, nb) + tuple(range(nb)))
 
 
-def _from_kernel(x):
-    """``(dim, n, *batch)`` -> ``(*batch, n, dim)``."""
+def from_kernel(x):
+    """``(dim, n, *batch)`` -> ``(*batch, n, dim)``: kernel positions to the public layout."""
     nb = x.ndim - 2
     return jnp.transpose(x, tuple(range(2, 2 + nb)) + (1, 0))
 
@@ -133,8 +191,13 @@ def _kernel_leaf(leaf, batched, nb):
     return leaf.reshape(leaf.shape + (1,) * nb)
 
 
-def _kernel_params(params, axis, nb):
-    """Params in the kernel layout; ``axis`` is ``None`` / ``0`` or a matching pytree."""
+def kernel_params(params, axis=None, nb=0):
+    """:class:`~mass_net.network.Params` in the kernel layout, for ``nb`` batch axes.
+
+    ``axis``: ``None`` (shared by every rollout: singleton batch axes are
+    appended to each leaf), ``0`` (every leaf has a leading batch axis, moved
+    last) or a pytree of those per leaf, as ``jax.vmap``'s ``in_axes``.
+    """
     if axis is None or isinstance(axis, int):
         return jax.tree_util.tree_map(lambda leaf: _kernel_leaf(leaf, axis == 0 and nb > 0, nb), params)
     return jax.tree_util.tree_map(
@@ -259,26 +322,19 @@ class Verlet:
         """Backward-difference velocity ``(x_n - x_(n-1)) / dt`` (m/s)."""
         return state.displacement / self.dt
 
-    def kernel_init(self, x):
-        """The kernel carry at rest at positions ``x``: ``(dim, n, *batch)`` (m)."""
-        batch = x.shape[2:]
-        return (
-            x,
-            jnp.zeros_like(x),
-            jnp.zeros(batch, jnp.int32),
-            -jnp.ones(batch, jnp.int32),
-            jnp.zeros(batch, jnp.int32),
-        )
+    def kernel_init(self, x) -> KernelState:
+        """The :class:`KernelState` at rest at positions ``x``: ``(dim, n, *batch)`` (m)."""
+        return KernelState.at_rest(x)
 
-    def kernel_velocity(self, carry):
-        """Backward-difference velocity of a kernel carry, ``(dim, n, *batch)`` (m/s)."""
-        return carry[1] / self.dt
+    def kernel_velocity(self, state: KernelState):
+        """Backward-difference velocity of a :class:`KernelState`, ``(dim, n, *batch)`` (m/s)."""
+        return state.displacement / self.dt
 
     def step(self, state: State, params, external_force=None) -> State:
         """One step of one world; ``external_force``: ``(n_masses, dim)`` N."""
-        pk = _kernel_params(params, None, 0)
-        ext = None if external_force is None else _to_kernel(jnp.asarray(external_force))
-        return _state_from_carry(self.kernel_step(_carry_from_state(state), pk, ext))
+        pk = kernel_params(params, None, 0)
+        ext = None if external_force is None else to_kernel(jnp.asarray(external_force))
+        return self.kernel_step(KernelState.from_state(state), pk, ext).to_state()
 
     def total_force(self, params_k, x, v, step, external=None):
         """Total force ``(dim, n, *batch)`` (N) on every mass, and the hook's flags.
@@ -307,17 +363,15 @@ class Verlet:
         return self._links(params_k.links, x, v)
 
     # -- kernel ---------------------------------------------------------------
-    def kernel_step(self, carry, params_k, external):
+    def kernel_step(self, state: KernelState, params_k, external) -> KernelState:
         """One step in the kernel layout.
 
         Args:
-          carry: ``(x, d, step, first_bad_step, flags)`` with positions ``x``
-            and displacements ``d = x_n - x_(n-1)``, both ``(dim, n, *batch)``,
-            and per-rollout int32 counters (:meth:`kernel_init`).
-          params_k: :class:`~mass_net.network.Params` in the kernel layout.
+          state: the :class:`KernelState` (:meth:`kernel_init`).
+          params_k: :class:`~mass_net.network.Params` in the kernel layout (:func:`kernel_params`).
           external: ``None`` or a force broadcastable to ``(dim, n, *batch)`` (N).
         """
-        x, d, n, bad, flags = carry
+        x, d, n, bad, flags = state.position, state.displacement, state.step, state.first_bad_step, state.flags
         dt = self.dt
         nb = x.ndim - 2
         total, raised = self.total_force(params_k, x, d / dt, n, external)
@@ -330,7 +384,7 @@ class Verlet:
         finite = jnp.all(jnp.isfinite(x_new) & (jnp.abs(x_new) <= self.position_limit), axis=(0, 1))
         step_now = n + 1
         bad = jnp.where((bad < 0) & ~finite, step_now, bad)
-        return x_new, d_new, step_now, bad, flags
+        return KernelState(x_new, d_new, step_now, bad, flags)
 
 
 class Hooks:
@@ -366,6 +420,23 @@ def verlet(topology, dt, **kwargs) -> Verlet:
     return Verlet(topology, dt, **kwargs)
 
 
+def advance(integ: Verlet, state: KernelState, params_k, steps: int, force: Callable | None = None) -> KernelState:
+    """``steps`` steps in the kernel layout; each step's external force is ``force(state)`` (N) of its start.
+
+    The one rollout with a state-dependent external force (the physical
+    targets' pull, a teleoperated target's) that evaluation, tuning and
+    teleoperation share; ``steps`` is static, ``force`` returns ``None`` or a
+    force broadcastable to ``(dim, n, *batch)``. One step is taken without a loop.
+    """
+
+    def one(c):
+        return integ.kernel_step(c, params_k, None if force is None else force(c))
+
+    if steps == 1:
+        return one(state)
+    return lax.scan(lambda c, _: (one(c), None), state, None, length=steps)[0]
+
+
 def _advance(integ, carry, params_k, external, n, checkpoint, start):
     """``n`` steps; with ``checkpoint`` the residuals of a gradient grow like sqrt(n).
 
@@ -376,11 +447,11 @@ def _advance(integ, carry, params_k, external, n, checkpoint, start):
 
     def one(c, _):
         ext = external
-        if external is not None and external.ndim == c[0].ndim + 1:
-            ext = lax.dynamic_index_in_dim(external, jnp.max(c[2]) - start, axis=0, keepdims=False)
+        if external is not None and external.ndim == c.position.ndim + 1:
+            ext = lax.dynamic_index_in_dim(external, jnp.max(c.step) - start, axis=0, keepdims=False)
         return integ.kernel_step(c, params_k, ext), None
 
-    if integ.remat_for(carry[0]):
+    if integ.remat_for(carry.position):
         # A gradient keeps only the carry of each step and recomputes the link
         # forces: per-link residuals of a batch would otherwise dominate memory
         # traffic (measured at batch 256: gradient 7x the forward with it, 12x without).
@@ -405,33 +476,17 @@ def _kernel_rollout(integ, carry, params_k, external, steps, every, checkpoint):
     """Records every ``every`` steps; returns the final carry and ``(x, v, step)`` records."""
     n_records = steps // every
     rest = steps - n_records * every
-    start = jnp.max(carry[2])
+    start = jnp.max(carry.step)
 
     def record_body(c, _):
         c = _advance(integ, c, params_k, external, every, checkpoint, start)
-        x, d, n = c[0], c[1], c[2]
-        return c, (x, d / integ.dt, jnp.max(n))
+        return c, (c.position, integ.kernel_velocity(c), jnp.max(c.step))
 
     if checkpoint:
         record_body = jax.checkpoint(record_body)
     carry, (xs, vs, ns) = lax.scan(record_body, carry, None, length=n_records)
     carry = _advance(integ, carry, params_k, external, rest, checkpoint, start)
     return carry, xs, vs, ns
-
-
-def _carry_from_state(state):
-    return (
-        _to_kernel(state.position),
-        _to_kernel(state.displacement),
-        state.step,
-        state.first_bad_step,
-        state.flags,
-    )
-
-
-def _state_from_carry(carry):
-    x, d, n, bad, flags = carry
-    return State(_from_kernel(x), _from_kernel(d), n, bad, flags)
 
 
 def _external_kernel(external, batched, nb):
@@ -449,11 +504,11 @@ def _external_kernel(external, batched, nb):
 
 
 def _rollout_single_impl(integ, state, params, external, steps, every, checkpoint):
-    pk = _kernel_params(params, None, 0)
+    pk = kernel_params(params, None, 0)
     ext = _external_kernel(external, False, 0)
-    carry, xs, vs, ns = _kernel_rollout(integ, _carry_from_state(state), pk, ext, steps, every, checkpoint)
+    carry, xs, vs, ns = _kernel_rollout(integ, KernelState.from_state(state), pk, ext, steps, every, checkpoint)
     traj = Trajectory(jnp.swapaxes(xs, 1, 2), jnp.swapaxes(vs, 1, 2), ns)
-    return _state_from_carry(carry), traj
+    return carry.to_state(), traj
 
 
 _rollout_single = jax.jit(_rollout_single_impl, static_argnames=("integ", "steps", "every", "checkpoint"))
@@ -465,12 +520,12 @@ _BATCH_OUT = (0, Trajectory(0, 0, None))  # the batch axis of (final state, traj
 @partial(jax.jit, static_argnames=("integ", "steps", "every", "checkpoint", "params_axis", "external_axis", "split"))
 def _rollout_batch_inner(integ, state, params, external, steps, every, checkpoint, params_axis, external_axis, split):
     def block(state, params, external):
-        pk = _kernel_params(params, params_axis, 1)
+        pk = kernel_params(params, params_axis, 1)
         ext = _external_kernel(external, external_axis == 0, 1)
-        carry, xs, vs, ns = _kernel_rollout(integ, _carry_from_state(state), pk, ext, steps, every, checkpoint)
+        carry, xs, vs, ns = _kernel_rollout(integ, KernelState.from_state(state), pk, ext, steps, every, checkpoint)
         # records: (R, dim, n, B) -> (B, R, n, dim)
         to_public = lambda a: jnp.transpose(a, (3, 0, 2, 1))  # noqa: E731
-        return _state_from_carry(carry), Trajectory(to_public(xs), to_public(vs), ns)
+        return carry.to_state(), Trajectory(to_public(xs), to_public(vs), ns)
 
     return _split(block, split, params_axis, external_axis)(state, params, external)
 

@@ -23,12 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mass_net import network as network_lib
-from mass_net import parallel
-from mass_net.integrate import _kernel_params, _to_kernel
+from mass_net import integrate, parallel
 from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
-from planning.metrics import Monitor, _mean_rows
+from planning.metrics import Monitor, mean_rows
 
 __all__ = ["Evaluator", "PlanRecords", "compiled_run", "rollout_plans"]
 
@@ -59,19 +57,10 @@ class PlanRecords:
 
 def _pull_external(world, law, placements_k, weights, x, v):
     """External force ``(dim, n, *batch)`` of the active targets (``law``) on the vehicle's pull masses (N)."""
-    ref = _mean_rows(x, world.vehicle.reference)
-    vref = _mean_rows(v, world.vehicle.reference)
+    ref = mean_rows(x, world.vehicle.reference)
+    vref = mean_rows(v, world.vehicle.reference)
     fx, fy = targets_lib.pull_force(law, placements_k, weights, ref[:2], vref[:2])
-    return _spread_pull(world, fx, fy, x)
-
-
-def _spread_pull(world, fx, fy, x):
-    """A horizontal force ``(fx, fy)`` on the reference point, shared by the pull masses: ``(dim, n, *batch)``."""
-    pull = np.asarray(world.vehicle.pull)
-    share = 1.0 / len(pull)
-    rows = [fx * share, fy * share] + [jnp.zeros_like(fx)] * (x.shape[0] - 2)
-    per_mass = jnp.broadcast_to(jnp.stack(rows)[:, None], (x.shape[0], len(pull), *fx.shape))
-    return network_lib.row_scatter(pull, x.shape[1])(per_mass)
+    return targets_lib.spread_pull(world.vehicle.pull, fx, fy, x)
 
 
 def rollout_plans(
@@ -100,16 +89,15 @@ def rollout_plans(
       heights, relief_grid: the ensemble's reliefs and their ``(x0, y0, spacing)`` (static), or ``None``.
 
     Returns:
-      ``(carry, acc, records)``: the final integrator carry ``(x, d, step,
-      first_bad_step, flags)`` in the kernel layout (``Verlet.kernel_step``), the metric accumulators,
-      and ``(n_records, dim, n_vehicle, batch)`` positions or ``None``.
+      ``(state, acc, records)``: the final :class:`~mass_net.integrate.KernelState`, the metric
+      accumulators, and ``(n_records, dim, n_vehicle, batch)`` positions or ``None``.
     """
     integ, law = world.integ, world.targets
     mon = Monitor(world)
     steps = world.scenario.sim.sample_steps
-    x = _to_kernel(start)
+    x = integrate.to_kernel(start)
     carry = integ.kernel_init(x)
-    pk = _kernel_params(world.net.params, None, x.ndim - 2)
+    pk = integrate.kernel_params(world.net.params, None, x.ndim - 2)
     if variation is not None:
         integ, law, mass_scale = ensemble_lib.vary(world, variation, heights, relief_grid)
         if mass_scale is not None:
@@ -117,15 +105,15 @@ def rollout_plans(
     placements_k = jnp.moveaxis(placements, 0, -1)  # (S, 2, *batch)
     acc = mon.init(x)
 
-    def one_step(c, weights):
-        ext = _pull_external(world, law, placements_k, weights, c[0], integ.kernel_velocity(c))
-        return integ.kernel_step(c, pk, ext)
-
     def sample(state, _):
         c, a = state
         weights = targets_lib.mixture(a["q"])
-        c = lax.scan(lambda cc, _: (one_step(cc, weights), None), c, None, length=steps)[0]
-        a = mon.update(a, c[0], integ.kernel_velocity(c))
+
+        def pull(s):
+            return _pull_external(world, law, placements_k, weights, s.position, integ.kernel_velocity(s))
+
+        c = integrate.advance(integ, c, pk, steps, pull)
+        a = mon.update(a, c.position, integ.kernel_velocity(c))
         return (c, a), None
 
     if checkpoint:
@@ -137,7 +125,7 @@ def rollout_plans(
 
     def record(state, _):
         state = lax.scan(sample, state, None, length=record_every)[0]
-        return state, jnp.take(state[0][0], vehicle, axis=1)
+        return state, jnp.take(state[0].position, vehicle, axis=1)
 
     n_records = n_samples // record_every
     (carry, acc), recs = lax.scan(record, (carry, acc), None, length=n_records)
@@ -160,11 +148,10 @@ def _run(world, start, placements, variation, heights, n_samples, record_every, 
             heights=heights,
             relief_grid=relief_grid,
         )
-        x, _, _, bad, flags = carry
-        return x, bad, flags, acc, recs
+        return carry.position, carry.first_bad_step, carry.flags, acc, recs
 
     # one block of plans per device (mass_net.parallel.over_batch); results keep the kernel layout
-    acc_axes = Monitor(world).batch_axes(_to_kernel(start[:1]))
+    acc_axes = Monitor(world).batch_axes(integrate.to_kernel(start[:1]))
     out_axes = (-1, 0, 0, acc_axes, -1)
     run = parallel.over_batch(block, in_axes=(0, 0, 0, None), out_axes=out_axes)
     return run(start, placements, variation, heights)

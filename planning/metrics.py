@@ -44,7 +44,7 @@ from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN, describe
 from planning import targets as targets_lib
 from planning.obstacles import polyline_distance
 
-__all__ = ["METRICS", "Monitor", "failure_kind", "monitor_trajectory", "summarize"]
+__all__ = ["METRICS", "Monitor", "failure_kind", "mean_rows", "monitor_trajectory", "summarize"]
 
 METRICS = (
     "success",
@@ -65,8 +65,11 @@ METRICS = (
 )
 
 
-def _mean_rows(x, idx):
-    """Mean of rows ``idx`` (static) of a kernel-layout array, component tuple ``(dim,)`` of ``(*batch)``."""
+def mean_rows(x, idx):
+    """Mean of rows ``idx`` (static) of a kernel-layout array ``(dim, n, *batch)``: a tuple of ``dim`` ``(*batch)``.
+
+    Summed as slices in index order (the reference point's float rounding is part of every plan's bits).
+    """
     idx = [int(i) for i in np.asarray(idx).ravel()]
     out = []
     for c in range(x.shape[0]):
@@ -102,7 +105,7 @@ class Monitor:
     # -- kernel -------------------------------------------------------------
     def reference(self, x):
         """Reference point, a component tuple of ``(*batch)`` arrays (m)."""
-        return _mean_rows(x, self.vehicle.reference)
+        return mean_rows(x, self.vehicle.reference)
 
     def init(self, x):
         """Accumulators for kernel-layout start positions ``x`` ``(dim, n, *batch)``."""
@@ -142,8 +145,8 @@ class Monitor:
     def cos_tilt(self, x):
         """Cosine of the tilt, ``(*batch)`` (3-D): smooth where the tilt's arccos is not (at 0)."""
         rear, front, right, left = self.vehicle.frame
-        f = tuple(a - b for a, b in zip(_mean_rows(x, front), _mean_rows(x, rear)))
-        lat = tuple(a - b for a, b in zip(_mean_rows(x, left), _mean_rows(x, right)))
+        f = tuple(a - b for a, b in zip(mean_rows(x, front), mean_rows(x, rear)))
+        lat = tuple(a - b for a, b in zip(mean_rows(x, left), mean_rows(x, right)))
         up = (f[1] * lat[2] - f[2] * lat[1], f[2] * lat[0] - f[0] * lat[2], f[0] * lat[1] - f[1] * lat[0])
         sq = up[0] ** 2 + up[1] ** 2 + up[2] ** 2
         norm = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 1.0)

@@ -32,8 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from mass_net import laws
+from mass_net import network as network_lib
 
-__all__ = ["TargetLaw", "advance_progress", "mixture", "pull_force", "target_forces"]
+__all__ = ["TargetLaw", "advance_progress", "mixture", "pull_force", "spread_pull", "target_forces"]
 
 
 class TargetLaw:
@@ -136,3 +137,13 @@ def pull_force(law: TargetLaw, placements, weights, ref_xy, vel_xy):
         fx = fx + w * px
         fy = fy + w * py
     return fx - law.damping * vel_xy[0], fy - law.damping * vel_xy[1]
+
+
+def spread_pull(pull, fx, fy, x):
+    """A horizontal force ``(fx, fy)`` (N, ``(*batch)`` each) on the reference point, shared equally by the
+    pull masses ``pull`` (static indices): the external force ``(dim, n, *batch)`` of kernel positions ``x``."""
+    pull = np.asarray(pull)
+    share = 1.0 / len(pull)
+    rows = [fx * share, fy * share] + [jnp.zeros_like(fx)] * (x.shape[0] - 2)
+    per_mass = jnp.broadcast_to(jnp.stack(rows)[:, None], (x.shape[0], len(pull), *fx.shape))
+    return network_lib.row_scatter(pull, x.shape[1])(per_mass)

@@ -30,10 +30,9 @@ from jax import lax
 from haptics import coupling as coupling_lib
 from haptics import device as device_lib
 from haptics import operator as operator_lib
-from mass_net.integrate import _kernel_params, _to_kernel
+from mass_net import integrate
 from planning import targets as targets_lib
-from planning.evaluate import _spread_pull
-from planning.metrics import Monitor, _mean_rows
+from planning.metrics import Monitor, mean_rows
 
 __all__ = ["TeleopResult", "WorldEnvironment", "auto_gesture", "default_coupling", "default_workspace", "teleop"]
 
@@ -66,7 +65,7 @@ class WorldEnvironment:
         return t.stiffness, t.damping
 
     def init(self, dtype):
-        x = _to_kernel(jnp.asarray(self.world.start[None], dtype))  # (dim, n, 1)
+        x = integrate.to_kernel(jnp.asarray(self.world.start[None], dtype))  # (dim, n, 1)
         carry = self.world.integ.kernel_init(x)
         return (carry, self.monitor.init(x), jnp.zeros((), jnp.int32))
 
@@ -75,21 +74,21 @@ class WorldEnvironment:
         world = self.world
         law = world.targets
         integ = world.integ
-        x = carry[0]
-        v = integ.kernel_velocity(carry)
-        dtype = x.dtype
-        pk = _kernel_params(world.net.params, None, 1)
-        placements = jnp.asarray(self.placements, dtype).at[self.driven].set(target_position)[..., None]
+        pk = integrate.kernel_params(world.net.params, None, 1)
+        placements = jnp.asarray(self.placements, carry.position.dtype).at[self.driven].set(target_position)[..., None]
         weights = targets_lib.mixture(acc["q"])
-        ref = _mean_rows(x, world.vehicle.reference)
-        vref = _mean_rows(v, world.vehicle.reference)
-        springs = targets_lib.target_forces(law, placements, ref[:2])
         w_d = weights[self.driven]
+        x, v = carry.position, integ.kernel_velocity(carry)
+        ref = mean_rows(x, world.vehicle.reference)
+        vref = mean_rows(v, world.vehicle.reference)
+        springs = targets_lib.target_forces(law, placements, ref[:2])
         fx = sum(w * f[0] for w, f in zip(weights, springs))
         fy = sum(w * f[1] for w, f in zip(weights, springs))
+        # the driven target's damping acts on the vehicle's velocity relative to it
         rel = (vref[0] - w_d * target_velocity[0], vref[1] - w_d * target_velocity[1])
         fx, fy = fx - law.damping * rel[0], fy - law.damping * rel[1]
-        carry = integ.kernel_step(carry, pk, _spread_pull(world, fx, fy, x))
+        pull = targets_lib.spread_pull(world.vehicle.pull, fx, fy, x)
+        carry = integrate.advance(integ, carry, pk, 1, lambda _: pull)  # one world step per haptic sample
         # the driven target's share of the pull, returned on it
         sx, sy = springs[self.driven]
         react = -w_d * jnp.stack(
@@ -98,7 +97,7 @@ class WorldEnvironment:
         k = k + 1
         acc = lax.cond(
             k % self.sample_steps == 0,
-            lambda a: self.monitor.update(a, carry[0], integ.kernel_velocity(carry)),
+            lambda a: self.monitor.update(a, carry.position, integ.kernel_velocity(carry)),
             lambda a: a,
             acc,
         )
@@ -106,14 +105,13 @@ class WorldEnvironment:
 
     def vehicle_positions(self, state):
         """``(n_vehicle, dim)`` positions of the vehicle's masses (m)."""
-        x = state[0][0][:, np.asarray(self.world.vehicle.masses), 0]
+        x = state[0].position[:, np.asarray(self.world.vehicle.masses), 0]
         return x.T
 
     def finalize(self, state):
         """The plan's metrics dict (exact laws when the world is exact)."""
         carry, acc, _ = state
-        x, _, _, bad, flags = carry
-        return self.monitor.finalize(acc, x, bad, flags, self.dt)[0]
+        return self.monitor.finalize(acc, carry.position, carry.first_bad_step, carry.flags, self.dt)[0]
 
 
 def default_workspace(world, device, *, fill=0.9) -> coupling_lib.Workspace:

@@ -57,7 +57,7 @@ from mass_net.files import atomic_target
 from planning import targets as targets_lib
 from planning.ensemble import Ensemble
 from planning.evaluate import Evaluator, rollout_plans
-from planning.metrics import _mean_rows
+from planning.metrics import mean_rows
 from planning.world import build_world
 
 __all__ = ["METHODS", "Objective", "TuneResult", "tune"]
@@ -183,7 +183,7 @@ class Objective:
         )
         q = acc["q"]
         weights = targets_lib.mixture(q)
-        ref = _mean_rows(carry[0], world.vehicle.reference)
+        ref = mean_rows(carry.position, world.vehicle.reference)
         ahead = 0.0
         for i, (gx, gy) in enumerate(self.goals.tolist()):
             d2 = (ref[0] - gx) ** 2 + (ref[1] - gy) ** 2

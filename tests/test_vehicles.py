@@ -15,7 +15,7 @@ G = 9.81
 
 
 def _kernel(sim, state):
-    return integrate._to_kernel(state.position), integrate._to_kernel(sim.velocity(state))
+    return integrate.to_kernel(state.position), integrate.to_kernel(sim.velocity(state))
 
 
 def _flat_ground(size=4.0, radius=0.15, spacing=None):
@@ -83,7 +83,7 @@ def test_the_nearest_overlaps_give_the_forces_of_every_candidate():
         starts.append(p)
     batch = sim.init(jnp.asarray(np.stack(starts), jnp.float32))
     final, _ = integrate.batch_rollout(sim, batch, net.params, 600)  # dropped and settling on the hills
-    x, v = integrate._to_kernel(final.position), integrate._to_kernel(sim.velocity(final))
+    x, v = integrate.to_kernel(final.position), integrate.to_kernel(sim.velocity(final))
     f_few, g_few, flags = hook.totals(x, v)
     f_all, g_all, _ = every.totals(x, v)
     assert np.all(np.asarray(flags) == 0) and np.all(np.asarray(final.flags) == 0)
@@ -235,7 +235,7 @@ def _contact_fraction(kind, ground, steps=5000):
     state, _ = rollout(sim, sim.init(net.positions), net.params, 500)
     start = np.asarray(vehicles.reference_point(state.position, rover))
     state, traj = rollout(sim, state, net.params, steps, every=10)
-    touching = hook.in_contact(integrate._to_kernel(traj.position), integrate._to_kernel(traj.velocity))
+    touching = hook.in_contact(integrate.to_kernel(traj.position), integrate.to_kernel(traj.velocity))
     assert not bool(state.diverged) and int(state.flags) == 0
     end = np.asarray(vehicles.reference_point(state.position, rover))
     return float(np.mean(np.all(np.asarray(touching), axis=0))), end[0] - start[0]
