@@ -177,9 +177,32 @@ class ContactGrid:
     def padded_radii(self) -> np.ndarray:
         return np.concatenate([self.radii, [0.0]])
 
+    def parameters(self) -> dict:
+        """The grid's numbers a compiled program takes as data: ``table``, ``overflow``, ``origin``, ``cell_size``.
+
+        The shape (cells, capacity) is its structure; see :meth:`bind`.
+        """
+        return {
+            "table": self.table,
+            "overflow": self.overflow,
+            "origin": np.asarray(self.origin, np.float64),
+            "cell_size": np.float64(self.cell_size),
+        }
+
+    def bind(self, parameters) -> ContactGrid:
+        """A copy for use inside a traced function, its :meth:`parameters` replaced by ``parameters`` (traced).
+
+        Only the kernel methods (:meth:`cells`, :meth:`lookup`) serve on the copy.
+        """
+        other = copy.copy(self)
+        for name, value in parameters.items():
+            setattr(other, name, value)
+        return other
+
     def cells(self, xy):
         """Cell index of each ``(x, y)`` (``xy``: ``(2, ...)``), ``n_cells`` outside the grid."""
-        ij = jnp.floor((xy - jnp.asarray(self.origin, xy.dtype).reshape((2,) + (1,) * (xy.ndim - 1))) / self.cell_size)
+        origin = jnp.asarray(self.origin, xy.dtype).reshape((2,) + (1,) * (xy.ndim - 1))
+        ij = jnp.floor((xy - origin) / jnp.asarray(self.cell_size, xy.dtype))
         i, j = ij[0], ij[1]
         inside = (i >= 0) & (i < self.shape[0]) & (j >= 0) & (j < self.shape[1])
         flat = i.astype(jnp.int32) * self.shape[1] + j.astype(jnp.int32)
@@ -389,10 +412,38 @@ class TerrainContact:
             other.relief = relief
         return other
 
+    #: The numbers of the contact a compiled program takes as data (:meth:`parameters`); the rest is structure.
+    COEFFICIENTS = ("radii", "stiffness", "damping", "friction", "rolling_resistance", "slip_velocity")
+
+    def parameters(self) -> dict:
+        """The contact's numbers as data: the law's coefficients, the contact balls' radii, the terrain's
+        rows (:meth:`rows`) and the grid's :meth:`ContactGrid.parameters`, float64 / int32 numpy.
+
+        Two terrains of the same grid shape and capacity (another seed, other
+        heights, other ground coefficients) have parameters of the same shapes,
+        so one compiled program serves both (:meth:`bind`).
+        """
+        out = {name: np.asarray(getattr(self, name), np.float64) for name in self.COEFFICIENTS}
+        out["rows"] = self.rows()
+        grid = self.grid.parameters()
+        out["grid"] = {"origin": grid["origin"], "cell_size": grid["cell_size"]}
+        return out
+
+    def bind(self, parameters) -> TerrainContact:
+        """A copy for use inside a traced function with ``parameters`` (traced, as :meth:`parameters` gives them)."""
+        other = copy.copy(self)
+        for name in self.COEFFICIENTS:
+            setattr(other, name, parameters[name])
+        other._bound_rows = parameters["rows"]
+        other.grid = self.grid.bind(parameters["grid"])
+        return other
+
     def _per_rollout(self, value, like):
         """A coefficient: a number, or a ``(*batch)`` array broadcasting against ``like`` ``(W, *batch, k)``."""
         if isinstance(value, float):
             return value
+        if jnp.ndim(value) == 0:  # one number for every rollout, as data (bind)
+            return jnp.asarray(value, like.dtype)
         return jnp.reshape(jnp.asarray(value, like.dtype), (1, *jnp.shape(value), 1))
 
     # -- stability ----------------------------------------------------------
@@ -416,8 +467,8 @@ class TerrainContact:
         return integrate.verlet(topology, dt, force_hook=self, extra_stiffness=k, extra_damping=z, **kwargs)
 
     # -- kernel ---------------------------------------------------------------
-    def _rows(self, dtype):
-        """One row per cell (and the outside row): ``(n_cells + 1, 5, capacity)``.
+    def rows(self) -> np.ndarray:
+        """One row per cell (and the outside row): ``(n_cells + 1, 5, capacity)`` float64.
 
         The cell's candidates' ``x``, ``y``, ``z`` and radius, then its floor
         (first column of the fifth line): the lowest contact-ball centre
@@ -438,7 +489,12 @@ class TerrainContact:
             columns = [self._centers[table, c] for c in range(3)] + [self._ball_radii[table], floors]
             cache = np.stack(columns, axis=1)
             self._rows_cache = cache
-        return jnp.asarray(cache, dtype)
+        return cache
+
+    def _rows(self, dtype):
+        """:meth:`rows` in ``dtype``: the bound (traced) rows, or the program's constant of them."""
+        bound = getattr(self, "_bound_rows", None)
+        return jnp.asarray(self.rows() if bound is None else bound, dtype)
 
     def pair_terms(self, x, v):
         """Per-candidate contact forces on the terrain side and normal magnitudes.

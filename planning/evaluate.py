@@ -15,6 +15,7 @@ files, the progress bar and resuming on top.
 from __future__ import annotations
 
 import collections
+import hashlib
 import time
 from functools import partial
 
@@ -28,7 +29,7 @@ from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
 from planning.metrics import Monitor, mean_rows
 
-__all__ = ["Evaluator", "PlanRecords", "compiled_run", "rollout_plans"]
+__all__ = ["Evaluator", "PlanRecords", "clear_programs", "compiled_run", "rollout_plans"]
 
 
 class PlanRecords:
@@ -136,10 +137,10 @@ def rollout_plans(
 
 
 @partial(jax.jit, static_argnames=("world", "n_samples", "record_every", "relief_grid"))
-def _run(world, start, placements, variation, heights, n_samples, record_every, relief_grid):
-    def block(start, placements, variation, heights):
+def _run(world, params, start, placements, variation, heights, n_samples, record_every, relief_grid):
+    def block(params, start, placements, variation, heights):
         carry, acc, recs = rollout_plans(
-            world,
+            world.bind(params),  # the world's numbers are arguments of the program, not its constants
             start,
             placements,
             n_samples=n_samples,
@@ -153,20 +154,39 @@ def _run(world, start, placements, variation, heights, n_samples, record_every, 
     # one block of plans per device (mass_net.parallel.over_batch); results keep the kernel layout
     acc_axes = Monitor(world).batch_axes(integrate.to_kernel(start[:1]))
     out_axes = (-1, 0, 0, acc_axes, -1)
-    run = parallel.over_batch(block, in_axes=(0, 0, 0, None), out_axes=out_axes)
-    return run(start, placements, variation, heights)
+    run = parallel.over_batch(block, in_axes=(None, 0, 0, 0, None), out_axes=out_axes)
+    return run(params, start, placements, variation, heights)
 
 
 _PROGRAMS = collections.OrderedDict()  # (world, inputs' shapes, options) -> compiled program, least recent first
+_BY_TEXT = collections.OrderedDict()  # digest of the lowered program -> compiled program, least recent first
 _MAX_PROGRAMS = 16
 
 
+def _remember(cache, key, program):
+    cache[key] = program
+    cache.move_to_end(key)
+    while len(cache) > _MAX_PROGRAMS:
+        cache.popitem(last=False)
+
+
+def clear_programs() -> None:
+    """Forget every compiled rollout program this process holds (the persistent cache is left alone)."""
+    _PROGRAMS.clear()
+    _BY_TEXT.clear()
+
+
 def compiled_run(world, args, n_samples, record_every, relief_grid):
-    """The compiled rollout program for ``args`` (starts, placements, coefficients, reliefs), and its compile time.
+    """The compiled rollout program for ``args`` (world parameters, starts, placements, coefficients, reliefs),
+    and its compile time.
 
     Equal worlds (:meth:`~planning.world.World.identity`) with inputs of the
-    same shapes, dtypes and placement share one program; the 16 most recently
-    used are kept. The compile time is ``0.0`` for a program already compiled.
+    same shapes, dtypes and placement share one program without tracing
+    again. A world of the same structure with other numbers (friction,
+    masses, gains, terrain heights: :meth:`~planning.world.World.parameters`)
+    is traced, lowers to the same program text, and shares the compiled
+    program too: nothing is compiled. The 16 most recently used of each are
+    kept. The compile time is ``0.0`` for a program already compiled.
     """
     leaves, tree = jax.tree_util.tree_flatten(args)
     shapes = tuple((a.shape, str(a.dtype), a.sharding) for a in leaves)
@@ -175,10 +195,13 @@ def compiled_run(world, args, n_samples, record_every, relief_grid):
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
     t0 = time.perf_counter()
-    program = _run.lower(world, *args, n_samples, record_every, relief_grid).compile()
-    _PROGRAMS[key] = program
-    while len(_PROGRAMS) > _MAX_PROGRAMS:
-        _PROGRAMS.popitem(last=False)
+    lowered = _run.lower(world, *args, n_samples, record_every, relief_grid)
+    digest = hashlib.sha256(lowered.as_text().encode()).hexdigest()
+    program = _BY_TEXT.get(digest)
+    if program is None:
+        program = lowered.compile()
+    _remember(_BY_TEXT, digest, program)
+    _remember(_PROGRAMS, key, program)
     return program, time.perf_counter() - t0
 
 
@@ -243,7 +266,8 @@ class Evaluator:
         return self.lanes * (state + records + 64 * item) + extra
 
     def _inputs(self, placements):
-        """The chunk's rollouts: starts, placements, per-rollout coefficients, reliefs (padded to ``lanes``)."""
+        """The chunk's rollouts: the world's parameters, starts, placements, per-rollout coefficients, reliefs
+        (padded to ``lanes``)."""
         n, lanes = self.n_worlds, self.lanes
         rollouts = np.repeat(placements, n, axis=0)  # plan p, sample k at p n + k
         pad = lanes - rollouts.shape[0]
@@ -258,7 +282,7 @@ class Evaluator:
             variation = parallel.shard_batch(variation, lanes)
         start = parallel.shard_batch(jnp.asarray(start, dtype), lanes)
         pl = parallel.shard_batch(jnp.asarray(rollouts, dtype), lanes)
-        return start, pl, variation, heights
+        return self.world.parameters(), start, pl, variation, heights
 
     def chunk(self, placements):
         """Metrics (list of dicts) and records of up to ``batch_size`` placements ``(k, n_subgoals, 2)``."""

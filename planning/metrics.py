@@ -90,7 +90,7 @@ class Monitor:
         self.centerline = np.asarray(s.channel.centerline, np.float64)
         self.half_width = float(s.channel.half_width)
         self.hull = np.asarray(world.hull)
-        self.hull_radii = np.asarray(world.hull_radii)
+        self.hull_radii = world.hull_radii  # numpy, or a bound world's traced radii
         self.obstacles = world.obstacles
         self.vehicle = world.vehicle
         self.contact = world.contact

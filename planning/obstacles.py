@@ -23,6 +23,7 @@ and shared by the metrics.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 
@@ -192,6 +193,48 @@ class GeneralizedObstacles:
     def n_balls(self) -> int:
         return int(self.centers.shape[0])
 
+    def parameters(self) -> dict:
+        """The obstacles' numbers as data (float64 / int32 / bool numpy): the balls' centres and radii (with
+        the far padding ball), the hull balls' radii, the law's coefficients and the grid's tables.
+
+        Channels and obstacles of the same ball count and grid shape have
+        parameters of the same shapes: one compiled program serves them (:meth:`bind`).
+        """
+        out = {
+            "hull_radii": self.hull_radii,
+            "safety_distance": np.float64(self.safety_distance),
+            "stiffness": np.float64(self.stiffness),
+            "damping": np.float64(self.damping),
+        }
+        if self.grid is not None:
+            out["padded_centers"] = self.grid.padded_centers()[:, :2]
+            out["padded_radii"] = self.grid.padded_radii()
+            out["grid"] = self.grid.parameters()
+        return out
+
+    def bind(self, parameters) -> GeneralizedObstacles:
+        """A copy for use inside a traced function with ``parameters`` (traced, as :meth:`parameters` gives them).
+
+        The real obstacles' centres and radii (:meth:`clearance`) come from the bound balls too.
+        """
+        other = copy.copy(self)
+        for name in ("hull_radii", "safety_distance", "stiffness", "damping"):
+            setattr(other, name, parameters[name])
+        if self.grid is not None:
+            other._bound_balls = (parameters["padded_centers"], parameters["padded_radii"])
+            other.grid = self.grid.bind(parameters["grid"])
+        return other
+
+    def _balls(self, dtype):
+        """``(centres (2, n + 1), radii (n + 1,))`` of the balls and the far padding ball, in ``dtype``."""
+        bound = getattr(self, "_bound_balls", None)
+        if bound is None:
+            return (
+                jnp.asarray(self.grid.padded_centers()[:, :2].T, dtype),
+                jnp.asarray(self.grid.padded_radii(), dtype),
+            )
+        return jnp.asarray(bound[0], dtype).T, jnp.asarray(bound[1], dtype)
+
     def stability_terms(self, n_masses):
         """``(extra_stiffness, extra_damping)`` per mass (N/m, N*s/m) for the stability check."""
         k = np.zeros(n_masses)
@@ -207,8 +250,7 @@ class GeneralizedObstacles:
         vw = jnp.take(v, self.masses, axis=1, mode=_IN_RANGE)[:2]
         _, cand, over, _ = grid.lookup(xw)  # candidates (H, *b, C)
         flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
-        centers = jnp.asarray(grid.padded_centers()[:, :2].T, x.dtype)  # (2, n + 1)
-        radii = jnp.asarray(grid.padded_radii(), x.dtype)
+        centers, radii = self._balls(x.dtype)  # (2, n + 1), (n + 1,)
         near = jnp.moveaxis(cand, -1, 0)  # (C, H, *b)
         pc = jnp.take(centers, near, axis=1, mode=_IN_RANGE)
         rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
@@ -250,14 +292,19 @@ class GeneralizedObstacles:
         """Least horizontal clearance (m) of hull balls ``xy`` ``(2, n_hull, *batch)`` to the real
         obstacles' physical radius, per rollout ``(*batch)``; ``+inf`` without real obstacles."""
         real = np.flatnonzero(self.real)
-        rw = self.hull_radii if hull_radii is None else np.asarray(hull_radii)
+        rw = self.hull_radii if hull_radii is None else hull_radii
         rw = jnp.asarray(rw, xy.dtype).reshape((-1,) + (1,) * (xy.ndim - 2))
         best = jnp.full(xy.shape[2:], jnp.inf, xy.dtype)
+        if getattr(self, "_bound_balls", None) is None:  # the numbers as Python floats: the program's constants
+            centers, radii = self.centers.tolist(), self.radii.tolist()
+        else:
+            centers, radii = self._balls(xy.dtype)
+            centers = centers.T
         for j in real:
-            cx, cy = self.centers[j].tolist()
+            cx, cy = centers[j][0], centers[j][1]
             dx, dy = xy[0] - cx, xy[1] - cy
             d2 = dx * dx + dy * dy
             dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
             # one reduction over the hull balls per obstacle (sampled, not per step)
-            best = jnp.minimum(best, jnp.min(dist - rw, axis=0) - float(self.radii[j]))
+            best = jnp.minimum(best, jnp.min(dist - rw, axis=0) - radii[j])
         return best

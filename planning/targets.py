@@ -27,6 +27,8 @@ reached, so the vehicle stops at it).
 
 from __future__ import annotations
 
+import copy
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -63,6 +65,20 @@ class TargetLaw:
     def n_subgoals(self) -> int:
         return int(self.subgoals.shape[0])
 
+    #: The law's numbers a compiled program takes as data (:meth:`parameters`); ``smooth`` is structure.
+    PARAMETERS = ("subgoals", "tolerances", "stiffness", "max_force", "damping", "switching_width")
+
+    def parameters(self) -> dict:
+        """The subgoals, their tolerances and the law's gains (float64 numpy), as data."""
+        return {name: np.asarray(getattr(self, name), np.float64) for name in self.PARAMETERS}
+
+    def bind(self, parameters) -> TargetLaw:
+        """A copy for use inside a traced function with ``parameters`` (traced, as :meth:`parameters` gives them)."""
+        other = copy.copy(self)
+        for name in self.PARAMETERS:
+            setattr(other, name, parameters[name])
+        return other
+
     def init_progress(self, batch_shape, dtype):
         """``q`` at the start: ``(n_subgoals, *batch)`` zeros."""
         return jnp.zeros((self.n_subgoals, *batch_shape), dtype)
@@ -73,11 +89,14 @@ def advance_progress(law: TargetLaw, q, ref_xy):
     x, y = ref_xy
     previous = jnp.ones_like(q[0])
     rows = []
+    # Python floats (the program's constants) or a bound law's traced arrays
+    goals = law.subgoals.tolist() if isinstance(law.subgoals, np.ndarray) else law.subgoals
+    tolerances = law.tolerances.tolist() if isinstance(law.tolerances, np.ndarray) else law.tolerances
     for i in range(law.n_subgoals):
-        gx, gy = law.subgoals[i].tolist()
+        gx, gy = goals[i][0], goals[i][1]
         d2 = (x - gx) ** 2 + (y - gy) ** 2
         dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
-        margin = float(law.tolerances[i]) - dist
+        margin = tolerances[i] - dist
         if law.smooth:
             inside = jax.nn.sigmoid(margin / law.switching_width)
         else:

@@ -152,21 +152,24 @@ class Objective:
         self._value = jax.jit(self.losses)
 
     # -- traceable ------------------------------------------------------------------------------
-    def losses(self, placements):
+    def losses(self, placements, params=None):
         """Loss per plan ``(batch,)`` of placements ``(batch, n_subgoals, 2)``, one block of rollouts per device.
 
-        With an ensemble, each plan's mean loss over the sampled worlds.
+        ``params``: the smooth world's :class:`~planning.world.WorldParams` (arguments of the compiled
+        program, not its constants; default: the world's own). With an ensemble, each plan's mean loss
+        over the sampled worlds.
         """
+        params = self.world.parameters() if params is None else params
         if self.ensemble is None:
-            return parallel.over_batch(self._block_losses)(placements)
+            return parallel.over_batch(self._block_losses, in_axes=(None, 0))(params, placements)
         n = self.n_worlds
         rollouts = jnp.repeat(placements, n, axis=0)  # plan p in sample k at p n + k
         inputs = self.ensemble.rollout_inputs(np.tile(np.arange(n), placements.shape[0]), self.world.dtype)
-        per_rollout = parallel.over_batch(self._block_losses, in_axes=(0, 0, 0, None))(rollouts, *inputs)
+        per_rollout = parallel.over_batch(self._block_losses, in_axes=(None, 0, 0, 0, None))(params, rollouts, *inputs)
         return jnp.mean(jnp.reshape(per_rollout, (placements.shape[0], n)), axis=1)
 
-    def _block_losses(self, placements, start=None, variation=None, heights=None):
-        world = self.world
+    def _block_losses(self, params, placements, start=None, variation=None, heights=None):
+        world = self.world.bind(params)
         dtype = world.dtype
         if start is None:
             start = jnp.broadcast_to(jnp.asarray(world.start, dtype), (placements.shape[0], *world.start.shape))
@@ -202,8 +205,8 @@ class Objective:
         )
         return loss
 
-    def _total(self, placements):
-        losses = self.losses(placements)
+    def _total(self, placements, params):
+        losses = self.losses(placements, params)
         return jnp.sum(jnp.where(jnp.isfinite(losses), losses, 0.0)), losses
 
     # -- host -----------------------------------------------------------------------------------
@@ -215,7 +218,7 @@ class Objective:
     def value_and_grad(self, placements):
         """``(losses (batch,), gradients (batch, n_subgoals, 2))`` as numpy arrays."""
         t0 = time.perf_counter()
-        (_, losses), grads = self._value_and_grad(self._inputs(placements))
+        (_, losses), grads = self._value_and_grad(self._inputs(placements), self.world.parameters())
         losses, grads = np.asarray(losses, np.float64), np.asarray(grads, np.float64)
         if not self.compile_s:
             self.compile_s = time.perf_counter() - t0
@@ -223,7 +226,7 @@ class Objective:
 
     def value(self, placements):
         """Losses ``(batch,)`` (forward only)."""
-        return np.asarray(self._value(self._inputs(placements)), np.float64)
+        return np.asarray(self._value(self._inputs(placements), self.world.parameters()), np.float64)
 
     def judge(self, placements):
         """Exact-law metrics of every placement (a list of dicts)."""

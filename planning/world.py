@@ -4,9 +4,15 @@
 :class:`World`: the vehicle's network (with its stability checked for the
 scenario's time step, contacts and obstacles included), the terrain's balls
 and their contact hook (3-D), the generalized obstacles Phi(T ⊕ C), the target
-law, and the vehicle's start state (settled onto the terrain in 3-D). The
-world is static configuration: one compiled program per world and batch
-size serves every placement of targets.
+law, and the vehicle's start state (settled onto the terrain in 3-D).
+
+A world is its structure (the vehicle's topology, the sizes, the grids'
+shapes: static, part of the compiled program) and its numbers
+(:meth:`World.parameters`, a :class:`WorldParams` pytree: masses, link and
+ground law coefficients, terrain ball rows, obstacle balls, subgoals and
+target gains), which the compiled rollout takes as arguments
+(:meth:`World.bind`). One program serves every placement of targets, and
+worlds of one structure with other numbers.
 
 Refused at build time, with the key to change and the numbers
 (:class:`WorldError`): a start pose with any part of the vehicle outside the
@@ -29,11 +35,12 @@ import numpy as np
 
 from mass_net import NetworkBuilder, contacts, integrate, memory, stability, vehicles
 from mass_net import terrain as terrain_lib
+from mass_net._dataclass import pytree_dataclass
 from planning import frame
 from planning.obstacles import GeneralizedObstacles, border_balls, polyline_distance_np
 from planning.targets import TargetLaw
 
-__all__ = ["GRAVITY", "World", "WorldError", "build_world", "check_start", "make_terrain"]
+__all__ = ["GRAVITY", "World", "WorldError", "WorldParams", "build_world", "check_start", "make_terrain"]
 
 GRAVITY = 9.81  # m/s^2
 _SETTLE_LIFT = 0.005  # m: the wheels start this far above the highest ground under them
@@ -46,6 +53,40 @@ class WorldError(ValueError):
         super().__init__(f"{key}: {message}" if key else message)
         self.key = key
         self.message = message
+
+
+@pytree_dataclass
+class WorldParams:
+    """A world's numbers as data: what a compiled rollout program takes as arguments (:meth:`World.parameters`).
+
+    Float leaves are in the world's precision; index tables int32.
+
+    Attributes:
+      network: the vehicle's :class:`~mass_net.network.Params` (masses, radii, link law coefficients).
+      hull_radii: ``(n_hull,)`` m, the hull balls' radii (the channel and obstacle metrics).
+      obstacles: :meth:`~planning.obstacles.GeneralizedObstacles.parameters` (balls, grid tables, law gains).
+      targets: :meth:`~planning.targets.TargetLaw.parameters` (subgoals, tolerances, gains).
+      contact: :meth:`~mass_net.contacts.TerrainContact.parameters` (the terrain's rows, the ground law's
+        coefficients; 3-D) or ``None``.
+    """
+
+    network: object
+    hull_radii: jnp.ndarray
+    obstacles: dict
+    targets: dict
+    contact: dict | None
+
+
+def _in_precision(tree, dtype):
+    """Float leaves of ``tree`` as ``dtype`` arrays; integer and boolean tables as they are (int32, bool)."""
+
+    def cast(leaf):
+        a = np.asarray(leaf)
+        if np.issubdtype(a.dtype, np.floating):
+            return jnp.asarray(a, dtype)
+        return jnp.asarray(a.astype(np.int32) if np.issubdtype(a.dtype, np.integer) else a)
+
+    return jax.tree_util.tree_map(cast, tree)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -115,6 +156,48 @@ class World:
 
     def __hash__(self):
         return hash(self.identity())
+
+    def parameters(self) -> WorldParams:
+        """Its numbers as data (:class:`WorldParams`, in the world's precision), for :meth:`bind`.
+
+        A compiled rollout takes these as arguments instead of holding them as
+        constants: two worlds of one structure (vehicle, sizes, the grids'
+        shapes) whose numbers differ (friction, masses, terrain heights,
+        obstacle places, target gains) lower to the same program, which the
+        compilation cache then serves (:mod:`planning.cache`).
+        """
+        cached = self.__dict__.get("_parameters")
+        if cached is None:
+            tree = WorldParams(
+                network=self.net.params,
+                hull_radii=self.hull_radii,
+                obstacles=self.obstacles.parameters(),
+                targets=self.targets.parameters(),
+                contact=None if self.contact is None else self.contact.parameters(),
+            )
+            cached = _in_precision(tree, self.dtype)
+            object.__setattr__(self, "_parameters", cached)
+        return cached
+
+    def bind(self, params: WorldParams) -> World:
+        """This world with ``params`` (traced, inside the compiled rollout) in place of its numbers.
+
+        The copy serves the kernel (the integrator and its hooks, the targets,
+        the metrics' accumulators); host-side reports use the world itself.
+        """
+        obstacles = self.obstacles.bind(params.obstacles)
+        targets = self.targets.bind(params.targets)
+        contact = None if self.contact is None else self.contact.bind(params.contact)
+        hooks = [obstacles] if contact is None else [contact, obstacles]  # as build_world orders them
+        return dataclasses.replace(
+            self,
+            net=dataclasses.replace(self.net, params=params.network),
+            obstacles=obstacles,
+            targets=targets,
+            contact=contact,
+            integ=self.integ.with_force_hook(integrate.Hooks(hooks)),
+            hull_radii=params.hull_radii,
+        )
 
     def __eq__(self, other):
         return self is other or (isinstance(other, World) and self.identity() == other.identity())

@@ -1,4 +1,5 @@
-"""Compile counts: equal worlds share one program; per-rollout parameters never recompile."""
+"""Compile counts: equal worlds share one program; worlds that differ only in their numbers share the
+compiled program (their numbers are its arguments); per-rollout parameters never recompile."""
 
 from __future__ import annotations
 
@@ -8,10 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mass_net import vehicles
 from planning import evaluate, scenario
 from planning.ensemble import Ensemble
 from planning.evaluate import Evaluator
 from planning.world import build_world
+from tests.helpers import counting_compiles
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -27,7 +30,7 @@ def traces(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(evaluate, "rollout_plans", counting)
-    evaluate._PROGRAMS.clear()
+    evaluate.clear_programs()
     return count
 
 
@@ -39,17 +42,55 @@ def _corridor(duration=0.3, **targets):
     return scn
 
 
-def test_equal_worlds_compile_once_and_other_worlds_compile_again(traces):
+def test_equal_worlds_compile_once_and_worlds_of_other_numbers_share_the_compiled_program(traces):
     a, b = build_world(_corridor()), build_world(_corridor())
     assert a is not b and a == b and hash(a) == hash(b)
-    first, _ = Evaluator(a, batch_size=4).chunk(_corridor().placements[None])
-    assert traces["n"] == 1
-    again, _ = Evaluator(b, batch_size=3).chunk(_corridor().placements[None])  # 3 and 4 plans: the same 16 lanes
-    assert traces["n"] == 1 and again == first
-    other = build_world(_corridor(stiffness=90.0))
-    assert other != a
-    Evaluator(other, batch_size=4).chunk(_corridor().placements[None])
-    assert traces["n"] == 2
+    plan = _corridor().placements[None]
+    with counting_compiles("_run") as compiles:
+        first, _ = Evaluator(a, batch_size=4).chunk(plan)
+        assert traces["n"] == 1 and compiles["n"] == 1
+        again, _ = Evaluator(b, batch_size=3).chunk(plan)  # 3 and 4 plans: the same 16 lanes
+        assert traces["n"] == 1 and compiles["n"] == 1 and again == first
+        # other numbers, the same structure: traced again, the same program text, nothing compiled
+        other = build_world(_corridor(max_force=90.0))
+        assert other != a
+        softer, _ = Evaluator(other, batch_size=4).chunk(plan)
+        assert traces["n"] == 2 and compiles["n"] == 1
+        assert softer[0]["path_length"] < first[0]["path_length"]  # a weaker pull: the force bound is data
+        # another structure (more lanes than 16 per device) compiles
+        Evaluator(a, batch_size=100).chunk(plan)
+        assert compiles["n"] == 2
+
+
+def _moved(scn, dx):
+    """The corridor with its first obstacle moved by ``dx`` (m), heavier carts, less grip and wider subgoals."""
+    obstacles = list(scn.obstacles)
+    o = obstacles[0]
+    obstacles[0] = dataclasses.replace(o, center=(o.center[0] + dx, o.center[1]))
+    subgoals = tuple(dataclasses.replace(g, tolerance=g.tolerance * 1.5) for g in scn.subgoals)
+    params = dict(scn.vehicle.params)
+    spec = vehicles.TrainSpec()
+    params["corner_mass"] = params.get("corner_mass", spec.corner_mass) * 1.4
+    params["lateral_friction"] = params.get("lateral_friction", spec.lateral_friction) * 0.8
+    vehicle = dataclasses.replace(scn.vehicle, params=params)
+    return dataclasses.replace(scn, obstacles=tuple(obstacles), subgoals=subgoals, vehicle=vehicle)
+
+
+def test_obstacle_balls_subgoals_and_masses_are_data_of_one_compiled_program(traces):
+    base = _corridor(duration=2.0)
+    assert base.obstacles, "the corridor example has a real obstacle to move"
+    plans = base.placements[None] + np.array([[[0.0, 0.0], [0.0, 0.0]], [[0.2, -0.1], [0.1, 0.1]]])
+    a, b = build_world(base), build_world(_moved(base, 0.3))
+    assert a != b
+    with counting_compiles("_run") as compiles:
+        first, _ = Evaluator(a, batch_size=2).chunk(plans)
+        shared, _ = Evaluator(b, batch_size=2).chunk(plans)
+        assert compiles["n"] == 1 and traces["n"] == 2
+    assert shared != first  # the moved obstacle, the masses and the tolerances are in the program's data
+    # b through the shared program is bitwise what b gives in a process that compiled it alone
+    evaluate.clear_programs()
+    alone, _ = Evaluator(build_world(_moved(base, 0.3)), batch_size=2).chunk(plans)
+    assert alone == shared
 
 
 def test_parameters_that_vary_per_rollout_do_not_recompile(traces):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mass_net import NetworkBuilder, batch_rollout, integrate, rollout, verlet
-from tests.helpers import assert_trees_close
+from tests.helpers import assert_trees_close, counting_compiles
 from tests.worlds import mixed_world
 
 GRAVITY = (0.0, 0.0, -9.81)
@@ -177,13 +177,14 @@ def test_gradient_is_finite_at_zero_length_links(x64):
 def test_no_recompilation_for_new_values_of_the_same_shapes():
     net = mixed_world(dtype=jnp.float32)
     sim = verlet(net.topology, 1e-3, gravity=GRAVITY)
-    rollout(sim, _start(sim, net, seed=0), net.params, 50)
-    before = integrate._rollout_single._cache_size()
-    other = net.params.replace(mass=net.params.mass * 1.5)
-    rollout(sim, _start(sim, net, seed=3), other, 50)
-    assert integrate._rollout_single._cache_size() == before
-    rollout(sim, _start(sim, net, seed=3), other, 60)  # a new step count does compile
-    assert integrate._rollout_single._cache_size() == before + 1
+    with counting_compiles("_rollout_single_impl") as compiles:
+        rollout(sim, _start(sim, net, seed=0), net.params, 50)
+        assert compiles["n"] == 1
+        other = net.params.replace(mass=net.params.mass * 1.5)
+        rollout(sim, _start(sim, net, seed=3), other, 50)
+        assert compiles["n"] == 1
+        rollout(sim, _start(sim, net, seed=3), other, 60)  # a new step count does compile
+        assert compiles["n"] == 2
 
 
 def test_checkpointed_gradient_equals_plain_gradient(x64):
