@@ -56,19 +56,19 @@ from pathlib import Path
 from haptics import coupling as coupling_lib
 from haptics import device as device_lib
 from haptics.operator import Hand
-from planning.scenario import (
-    _BAD,
+from planning.scenario.checks import (
+    INVALID,
+    Integer,
+    Key,
+    Number,
+    Pair,
     Problem,
+    Problems,
     ScenarioError,
-    _Integer,
-    _Key,
-    _Number,
-    _Pair,
-    _Problems,
-    _read_table,
-    _String,
-    _unknown,
+    String,
+    read_table,
     read_toml,
+    unknown_key,
 )
 
 __all__ = ["KINDS", "DeviceConfig", "from_dict", "load"]
@@ -80,28 +80,28 @@ KINDS = {
     "pliers": device_lib.pliers,
     "six_dof": device_lib.six_dof,
 }
-_POSITIVE = _Number(gt=0)
-_NON_NEGATIVE = _Number(ge=0)
+_POSITIVE = Number(gt=0)
+_NON_NEGATIVE = Number(ge=0)
 _TOP = ("schema", "device", "module", "hand", "coupling", "workspace")
 _DEVICE = (
-    _Key("kind", _String(choices=tuple(KINDS)), "stick_2d"),
-    _Key("haptic_rate", _Number(ge=1, le=1e5, unit="Hz"), 1000.0),
-    _Key("delay", _Integer(ge=0), 1),
-    _Key("ratio", _POSITIVE, None),
-    _Key("arm_mass", _NON_NEGATIVE, None),
-    _Key("substeps", _Integer(ge=1), None),
+    Key("kind", String(choices=tuple(KINDS)), "stick_2d"),
+    Key("haptic_rate", Number(ge=1, le=1e5, unit="Hz"), 1000.0),
+    Key("delay", Integer(ge=0), 1),
+    Key("ratio", _POSITIVE, None),
+    Key("arm_mass", _NON_NEGATIVE, None),
+    Key("substeps", Integer(ge=1), None),
 )
 _POSITIVE_MODULE = ("moving_mass", "force_constant", "max_current", "friction_velocity", "half_stroke")
 _MODULE = tuple(
-    _Key(f.name, _POSITIVE if f.name in _POSITIVE_MODULE else _NON_NEGATIVE, f.default)
+    Key(f.name, _POSITIVE if f.name in _POSITIVE_MODULE else _NON_NEGATIVE, f.default)
     for f in dataclasses.fields(device_lib.ModuleParams)
 )
-_HAND = tuple(_Key(f.name, _NON_NEGATIVE, f.default) for f in dataclasses.fields(Hand))
-_COUPLING = tuple(_Key(f.name, _NON_NEGATIVE, None) for f in dataclasses.fields(coupling_lib.VirtualCoupling))
+_HAND = tuple(Key(f.name, _NON_NEGATIVE, f.default) for f in dataclasses.fields(Hand))
+_COUPLING = tuple(Key(f.name, _NON_NEGATIVE, None) for f in dataclasses.fields(coupling_lib.VirtualCoupling))
 _WORKSPACE = (
-    _Key("scale", _POSITIVE),
-    _Key("offset", _Pair(), (0.0, 0.0)),
-    _Key("force_scale", _POSITIVE),
+    Key("scale", _POSITIVE),
+    Key("offset", Pair(), (0.0, 0.0)),
+    Key("force_scale", _POSITIVE),
 )
 
 
@@ -130,28 +130,28 @@ def from_dict(raw: dict, *, path=None) -> DeviceConfig:
     Raises:
       ScenarioError: listing every problem found.
     """
-    problems = _Problems()
+    problems = Problems()
     file = None if path is None else Path(os.path.abspath(Path(path).expanduser()))
     if not isinstance(raw, dict):
         raise ScenarioError(file, [Problem("", "expected a table of keys")])
     for name in raw:
         if name not in _TOP:
-            problems.add(name, _unknown(name, _TOP))
+            problems.add(name, unknown_key(name, _TOP))
     schema = raw.get("schema", SCHEMA_VERSION)
-    if _Integer(ge=1)(problems, "schema", schema) not in (_BAD, SCHEMA_VERSION):
+    if Integer(ge=1)(problems, "schema", schema) not in (INVALID, SCHEMA_VERSION):
         problems.add("schema", f"unsupported schema version {schema} (this physplan reads {SCHEMA_VERSION})")
-    dev, _ = _read_table(problems, "device", raw.get("device", {}), _DEVICE)
-    mod, _ = _read_table(problems, "module", raw.get("module", {}), _MODULE)
-    hand, _ = _read_table(problems, "hand", raw.get("hand", {}), _HAND)
+    dev, _ = read_table(problems, "device", raw.get("device", {}), _DEVICE)
+    mod, _ = read_table(problems, "module", raw.get("module", {}), _MODULE)
+    hand, _ = read_table(problems, "hand", raw.get("hand", {}), _HAND)
     coupling = workspace = None
     if "coupling" in raw:
-        coupling, _ = _read_table(problems, "coupling", raw["coupling"], _COUPLING)
+        coupling, _ = read_table(problems, "coupling", raw["coupling"], _COUPLING)
         if coupling is not None:
             for key in ("stiffness", "proxy_mass"):
                 if coupling[key] == 0:
                     problems.add(f"coupling.{key}", "expected a number > 0, found 0")
     if "workspace" in raw:
-        workspace, _ = _read_table(problems, "workspace", raw["workspace"], _WORKSPACE)
+        workspace, _ = read_table(problems, "workspace", raw["workspace"], _WORKSPACE)
     device = None
     if not problems:
         options = {k: dev[k] for k in ("haptic_rate", "delay", "substeps") if dev[k] is not None}

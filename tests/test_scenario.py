@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from planning import scenario
 from planning.scenario import Problem, ScenarioError
@@ -247,7 +249,7 @@ def test_mesh_defaults_to_dynamic_meshing(tmp_path):
 
 def test_file_is_ignored_by_generated_sources():
     s = scenario.loads(GOOD_3D.replace('source = "hills"', 'source = "hills"\nfile = "site.obj"'), path="/x/plan.toml")
-    assert s.terrain.file == scenario.Path("/x/site.obj")
+    assert s.terrain.file == Path("/x/site.obj")
 
 
 # -- writing ------------------------------------------------------------------
@@ -304,7 +306,7 @@ def test_dump_is_atomic(tmp_path, monkeypatch):
     def fail(*args, **kwargs):
         raise RuntimeError("serialization failed")
 
-    monkeypatch.setattr(scenario.tomli_w, "dumps", fail)
+    monkeypatch.setattr(tomli_w, "dumps", fail)
     with pytest.raises(RuntimeError, match="serialization failed"):
         scenario.dump(s, path)
     assert path.read_text() == "old"
@@ -319,7 +321,7 @@ def test_dump_is_atomic(tmp_path, monkeypatch):
 
     for name, failing in (("fsync", disk_full), ("replace", no_replace)):
         with monkeypatch.context() as patch:
-            patch.setattr(scenario.os, name, failing)
+            patch.setattr(os, name, failing)
             with pytest.raises(ScenarioError, match="could not be written"):
                 scenario.dump(s, path)
         assert path.read_text() == "old"
