@@ -16,7 +16,8 @@ with :mod:`planning.device_file`), :mod:`~planning.scenario.model` (the
 dataclasses, which hold every default), :mod:`~planning.scenario.schema` (the
 tables of keys), :mod:`~planning.scenario.read`,
 :mod:`~planning.scenario.terrain_file` (the check that opens terrain files)
-and :mod:`~planning.scenario.write`. This docstring is the format's reference.
+and :mod:`~planning.scenario.write`. This docstring is the format's reference;
+``tests/test_scenario_defaults.py`` checks that every default it states is the model's.
 
 Example::
 

@@ -2,7 +2,8 @@
 
 These dataclasses are the one source of the format's defaults: each field's
 default is the default of its key (:mod:`planning.scenario.schema` builds its
-key tables from these fields). Lengths in m, times in
+key tables from these fields, and ``tests/test_scenario_defaults.py`` checks that the
+format reference and the README state the same values). Lengths in m, times in
 s, angles in rad, forces in N, stiffnesses in N/m, dampings in N*s/m; points
 ``(x, y)`` are tuples of 2 floats.
 """
