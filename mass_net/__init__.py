@@ -1,8 +1,21 @@
 """mass_net: CORDIS-ANIMA physical models (punctual masses and interaction links) in JAX."""
 
-from mass_net import contacts, integrate, laws, memory, network, parallel, stability, terrain, vehicles
+from mass_net import (
+    contacts,
+    integrate,
+    law_table,
+    laws,
+    link_kernel,
+    memory,
+    network,
+    parallel,
+    stability,
+    terrain,
+    vehicles,
+)
 from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet
-from mass_net.network import LAWS, Network, NetworkBuilder, Params, Topology
+from mass_net.law_table import LAWS
+from mass_net.network import Network, NetworkBuilder, Params, Topology
 from mass_net.stability import StabilityReport
 
 __all__ = [
@@ -18,7 +31,9 @@ __all__ = [
     "batch_rollout",
     "contacts",
     "integrate",
+    "law_table",
     "laws",
+    "link_kernel",
     "memory",
     "network",
     "parallel",
