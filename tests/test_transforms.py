@@ -113,7 +113,22 @@ def test_float32_by_default_and_float64_agree(x64):
     assert finals[1].position.dtype == jnp.float64
     # float32 round-off over 1,000 steps of a stiff, contacting network: 1e-4 m
     np.testing.assert_allclose(finals[0].position, finals[1].position, atol=1e-4)
-    assert NetworkBuilder(3).build.__self__.dtype == jnp.float32
+
+    # float32 by default: a builder told no dtype makes a float32 network from float64 inputs even
+    # with x64 on (as here), and it rolls out in float32, bit for bit the explicit float32 network's
+    def pendulum(builder):
+        anchor = builder.add_masses(np.array([0.0, 0.0, 1.0]), fixed=True)
+        bob = builder.add_masses(np.array([0.3, 0.0, 1.0]), mass=np.float64(1.5), radius=np.float64(0.05))
+        builder.add_links("rod", "spring_damper", anchor, bob, stiffness=np.float64(1e3), damping=0.5)
+        return builder.build()
+
+    default, explicit = pendulum(NetworkBuilder(3)), pendulum(NetworkBuilder(3, dtype=jnp.float32))
+    leaves = jax.tree_util.tree_leaves((default.positions, default.params))
+    assert {leaf.dtype for leaf in leaves} == {jnp.dtype(jnp.float32)}
+    sim = verlet(default.topology, 1e-3, gravity=GRAVITY)
+    final = rollout(sim, sim.init(default.positions), default.params, 100)[0]
+    assert final.position.dtype == final.displacement.dtype == jnp.float32
+    assert_trees_close(final, rollout(sim, sim.init(explicit.positions), explicit.params, 100)[0], rtol=0, atol=0)
 
 
 def _central_difference(f, x, eps):

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import types
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mass_net import NetworkBuilder, contacts, integrate, memory, rollout, terrain, vehicles, verlet
+from mass_net import NetworkBuilder, contacts, integrate, link_kernel, memory, rollout, terrain, vehicles, verlet
 from tests.worlds import vehicle_world
 
 G = 9.81
@@ -306,19 +307,60 @@ def test_train_follows_its_lead_cart():
     np.testing.assert_allclose(lengths, net.params.links["train_rigid"]["rest_length"], rtol=1e-2)
 
 
-def test_tracked_vehicle_drives_on_its_tracks():
+def test_tracked_vehicle_rides_on_its_belts():
+    """Pulled forward, it rides on its tracks: the belts carry it and lay down on the ground.
+
+    Moving forward upright alone would pass for a hull sliding on its belly or for tracks
+    skidding like a sledge; what tells them apart is where the load goes and what moves.
+    """
     # light track balls (0.5 kg) want a softer, less damped ground law than wheels
     surface = terrain.plane(size=(6.0, 3.0), spacing=0.25, origin=(-2.0, -1.5))
     law = terrain.GroundLaw(stiffness=1e4, damping=40.0, friction=0.8, slip_velocity=0.05)
     ground = terrain.place_on_heightfield(surface, radius=0.1, law=law)
-    net, sim, _, veh = vehicle_world(
+    net, sim, hook, veh = vehicle_world(
         "tracked", ground, start=(-1.0, 0.0, 0.002), target=(5.0, 0.0, 0.3), target_force=150.0
     )
-    final, _ = rollout(sim, sim.init(net.positions), net.params, 3000)
+    driving, early = rollout(sim, sim.init(net.positions), net.params, 2000, every=10)
+    # the last second, every 5 steps: the loads below are its time means, which average out
+    # the belts' bouncing (+-30 % from one instant to the next)
+    final, late = rollout(sim, driving, net.params, 1000, every=5)
     start, end = (np.asarray(vehicles.reference_point(p, veh)) for p in (net.positions, final.position))
     assert end[0] - start[0] > 0.3
     assert float(vehicles.tilt_deg(final.position, veh)) < 10.0
     assert not bool(final.diverged) and int(final.flags) == 0
+
+    # the hull clears the ground all the way: no chassis mass touches the terrain, so a hull
+    # on its belly would be one fallen through the belts and the ground
+    radius, ground_top = np.asarray(net.params.radius), float(np.max(ground.centers[:, 2])) + ground.radius
+    wheels, body = np.setdiff1d(veh.pull, veh.reference), veh.reference
+    for positions in (early.position, late.position):
+        bottoms = np.asarray(positions)[..., 2] - radius - ground_top  # (frames, n_masses) m
+        # built: body balls 0.32 m up, wheel discs 0.073 m; measured lowest: 0.27 and 0.023 m (landing)
+        assert np.min(bottoms[:, body]) > 0.2
+        assert np.min(bottoms[:, wheels]) > 0.01
+
+    x, v = integrate._to_kernel(late.position), integrate._to_kernel(late.velocity)  # (dim, n, frames)
+    # the ground carries the whole weight, through the track balls (its only contact masses)
+    on_balls, normal, _ = (np.asarray(a) for a in hook.totals(x, v))  # (dim, n_balls, frames), (n_balls, frames)
+    assert np.mean(on_balls[2].sum(axis=0)) == pytest.approx(veh.total_mass * G, rel=0.02)  # measured 0.5 % under
+    # and the belts carry the wheels and the chassis: the wheel discs' press on the track balls
+    # bears their weight (measured 0.8 % under it: the target's pull lifts a little)
+    kernel = link_kernel.LinkKernel(net.topology)
+    per_frame = jax.tree_util.tree_map(lambda a: a[:, None], net.params.links)  # (n_links, 1): frames last
+    forces = np.asarray(kernel.link_forces(per_frame, x, v))  # (dim, n_links, frames), on end 0
+    groups = [group.name for group in net.topology.groups]
+    first = sum(group.n_links for group in net.topology.groups[: groups.index("tracked_press")])
+    press = forces[2, first : first + net.topology.group("tracked_press").n_links]  # on the wheel discs
+    carried = float(np.sum(np.asarray(net.params.mass)[veh.pull])) * G  # wheels and chassis tops
+    assert np.mean(press.sum(axis=0)) == pytest.approx(carried, rel=0.02)
+
+    # the tracks lay down and circulate: the loaded balls stand on the ground while the chassis
+    # moves at about 1 m/s (tracks skidding as a sledge: both at the chassis' speed); their
+    # load-weighted mean |forward speed| is 0.1 of the chassis', from balls touching down and lifting off
+    chassis_speed = float(np.mean(np.asarray(late.velocity)[:, body, 0]))
+    loaded_speed = float(np.sum(np.abs(np.asarray(v)[0, veh.wheels]) * normal) / np.sum(normal))
+    assert chassis_speed > 0.5
+    assert loaded_speed < 0.2 * chassis_speed, (loaded_speed, chassis_speed)
 
 
 def test_vehicles_are_built_from_parameters():
