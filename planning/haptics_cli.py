@@ -258,6 +258,7 @@ def _teleop_setup(args, world, config):
 
 
 def cmd_teleop(args):
+    from planning import render
     from planning import teleop as teleop_lib
 
     path = scenario_path(args.scenario)
@@ -302,7 +303,7 @@ def cmd_teleop(args):
         lines.append(",".join(f"{v:.6g}" for v in row))
     write_atomic(out / "felt_force.csv", "\n".join(lines) + "\n")
     write_atomic(out / "teleop.json", json.dumps(json_clean(summary), indent=1))
-    teleop_plot(world, result, out / "teleop.png")
+    render.teleop_plot(world, result, out / "teleop.png")
     m = result.metrics
     if not summary["device_finite"]:
         print("physplan: warning: the device's state went non-finite (see trace.npz)", file=sys.stderr)
@@ -322,54 +323,6 @@ def cmd_teleop(args):
     )
     print(f"wrote {out}/teleop.json, trace.npz, felt_force.csv, teleop.png")
     return EXIT_OK
-
-
-def teleop_plot(world, result, path):
-    """Top view (vehicle path, target, device command) and the felt force over time, as a PNG (atomic)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from haptics.analysis import _save
-    from planning import render
-
-    tr = result.trace
-    fig, (ax, af) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1, 1.3]})
-    ref = np.asarray(world.vehicle.reference)
-    masses = list(np.asarray(world.vehicle.masses))
-    cols = [masses.index(i) for i in ref]
-    path_xy = tr["vehicle"][:, cols, :2].mean(axis=1)
-    box = render._extent(world, tr["target"][None], path_xy[:1])
-    render._channel_layer(ax, world, box, 0.6)
-    render._obstacle_layer(ax, world)
-    render._subgoal_layer(ax, world)
-    ax.plot(path_xy[:, 0], path_xy[:, 1], color="#c0392b", lw=1.6, label="vehicle")
-    ax.plot(tr["target"][:, 0], tr["target"][:, 1], color="#2c7fb8", lw=1.2, label="target (proxy)")
-    ax.plot(
-        tr["device_target"][:, 0], tr["device_target"][:, 1], color="#2c7fb8", lw=0.8, ls=":", label="device command"
-    )
-    ax.set_xlim(box[0], box[2])
-    ax.set_ylim(box[1], box[3])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(loc="lower left", fontsize="small")
-    m = result.metrics
-    ax.set_title(("passes" if m["success"] else f"fails: {m['failure']}")[:70], fontsize="medium")
-    t = tr["time"]
-    felt = tr["felt_force"]
-    af.plot(t, felt[:, 0], lw=0.8, label="felt x")
-    af.plot(t, felt[:, 1], lw=0.8, label="felt y")
-    af.plot(t, np.linalg.norm(felt, axis=1), color="black", lw=1.0, label="|felt|")
-    af.set_xlabel("time (s)")
-    af.set_ylabel("force at the hand (N)")
-    af.set_title(f"force felt at the hand ({result.device.name}, {result.device.haptic_rate:g} Hz)", fontsize="medium")
-    af.grid(alpha=0.3)
-    af.legend(fontsize="small")
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
 
 
 # -- tune-gains ------------------------------------------------------------------------------------

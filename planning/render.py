@@ -4,7 +4,11 @@
 metrics and recorded trajectories of a batch of plans
 (:meth:`~planning.evaluate.Evaluator.chunk`), into a still image (``.png``,
 ``.pdf``, ``.svg``) or an animation (``.gif``; ``.mp4`` when ffmpeg is
-installed), chosen by the file's extension.
+installed), chosen by the file's extension. :func:`teleop_plot` draws a
+teleoperation (:func:`planning.teleop.teleop`): its paths over the world and
+the force felt at the hand. The layers of the world come from
+:mod:`planning.map_layers`; no pyplot, no backend chosen (a ``Figure`` on an
+Agg canvas), so a notebook's own backend is left alone.
 
 The top view (m, equal aspect) shows:
 
@@ -39,23 +43,22 @@ same folder replaces the target (``os.replace``) only once complete.
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 from pathlib import Path
 
 import numpy as np
-from matplotlib import animation, cm, colors
+from matplotlib import animation, colors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 from PIL import Image
 
 from mass_net.files import atomic_target
+from planning import map_layers
 
-__all__ = ["ANIMATION_FORMATS", "STILL_FORMATS", "render"]
+__all__ = ["ANIMATION_FORMATS", "STILL_FORMATS", "render", "teleop_plot"]
 
 STILL_FORMATS = (".png", ".pdf", ".svg")
 ANIMATION_FORMATS = (".gif", ".mp4")
@@ -63,12 +66,7 @@ ANIMATION_FORMATS = (".gif", ".mp4")
 _SUCCESS = "#1a9641"
 _FAILURE = "#d7191c"
 _UNKNOWN = "#4a6fa5"
-_BAND = "#dce9f5"
-_MARGIN = "#f5dfc0"
-_BORDER = "#2c4a6e"
 _N_FINAL = 4  # final poses drawn in a still image
-_GRID = 500  # cells along the long side of the distance and height grids
-_FAR = 1.0e6  # m: positions beyond are treated as diverged (not drawn)
 
 
 # -- inputs -------------------------------------------------------------------
@@ -101,78 +99,7 @@ def _columns(masses, wanted, what):
     return np.asarray([where[int(m)] for m in np.asarray(wanted).ravel()], np.intp)
 
 
-def _clean(a):
-    """``a`` with non-finite and runaway values as NaN (a diverged plan draws nothing there)."""
-    a = np.array(a, np.float64)
-    a[~np.isfinite(a) | (np.abs(a) > _FAR)] = np.nan
-    return a
-
-
-# -- geometry -----------------------------------------------------------------
-
-
-def _polyline_distance_grid(xs, ys, polyline):
-    """Distance (m) of every grid point ``(len(ys), len(xs))`` to a polyline, one segment at a time."""
-    gx, gy = np.meshgrid(xs, ys)
-    best = np.full(gx.shape, np.inf)
-    poly = np.asarray(polyline, np.float64)
-    for (ax, ay), (bx, by) in itertools.pairwise(poly):
-        ux, uy = bx - ax, by - ay
-        t = np.clip(((gx - ax) * ux + (gy - ay) * uy) / (ux * ux + uy * uy), 0.0, 1.0)
-        np.minimum(best, np.hypot(gx - ax - t * ux, gy - ay - t * uy), out=best)
-    return best
-
-
-def _grid_axes(box, n=_GRID):
-    x0, y0, x1, y1 = box
-    step = max(x1 - x0, y1 - y0) / n
-    return np.arange(x0, x1 + 0.5 * step, step), np.arange(y0, y1 + 0.5 * step, step)
-
-
-def _extent(world, placements, start_xy):
-    """``(x0, y0, x1, y1)`` (m) of everything static worth seeing."""
-    s = world.scenario
-    ch = s.channel
-    obs = world.obstacles
-    rho = float(np.max(obs.radii[~obs.real])) if np.any(~obs.real) else 0.0
-    line = np.asarray(ch.centerline, np.float64)
-    pad = ch.half_width + 2 * rho
-    lo = [line.min(0) - pad]
-    hi = [line.max(0) + pad]
-    if np.any(obs.real):
-        r = (obs.radii[obs.real] + obs.safety_distance)[:, None]
-        lo.append((obs.centers[obs.real] - r).min(0))
-        hi.append((obs.centers[obs.real] + r).max(0))
-    goals = np.asarray([g.position for g in s.subgoals], np.float64)
-    tol = np.asarray([g.tolerance for g in s.subgoals], np.float64)[:, None]
-    lo.append((goals - tol).min(0))
-    hi.append((goals + tol).max(0))
-    pts = [start_xy]
-    if placements is not None and placements.size:
-        pts.append(placements.reshape(-1, 2))
-    pts = _clean(np.concatenate(pts))
-    if np.isfinite(pts).any():
-        lo.append(np.nanmin(pts, 0))
-        hi.append(np.nanmax(pts, 0))
-    if world.terrain is not None:
-        x0, y0, x1, y1 = world.terrain.surface.bounds
-        lo.append(np.array([x0, y0]))
-        hi.append(np.array([x1, y1]))
-    lo = np.min(lo, axis=0)
-    hi = np.max(hi, axis=0)
-    margin = 0.03 * float(np.max(hi - lo)) + 0.1
-    return float(lo[0] - margin), float(lo[1] - margin), float(hi[0] + margin), float(hi[1] + margin)
-
-
-def _circles(ax, centers, radii, **kwargs):
-    """Circles of data-unit radii at ``centers`` ``(n, 2)`` as one collection (fast, and movable)."""
-    centers = np.asarray(centers, np.float64).reshape(-1, 2)
-    d = 2 * np.broadcast_to(np.asarray(radii, np.float64), (centers.shape[0],))
-    coll = EllipseCollection(
-        d, d, np.zeros_like(d), units="xy", offsets=centers, offset_transform=ax.transData, **kwargs
-    )
-    ax.add_collection(coll)
-    return coll
+# -- paths --------------------------------------------------------------------
 
 
 def _segments(paths, upto=None):
@@ -180,128 +107,8 @@ def _segments(paths, upto=None):
     return [p if upto is None else p[:upto] for p in paths]
 
 
-# -- drawing ------------------------------------------------------------------
-
-
-def _terrain_layer(fig, ax, world):
-    """The hill-shaded terrain heights under the top view, and its colour bar (m)."""
-    surface = world.terrain.surface
-    sx0, sy0, sx1, sy1 = surface.bounds
-    xs, ys = _grid_axes((sx0, sy0, sx1, sy1), n=300)
-    gx, gy = np.meshgrid(xs, ys)
-    z = np.asarray(surface.height(gx, gy), np.float64)
-    finite = np.isfinite(z)
-    if not finite.any():
-        return
-    zmin, zmax = float(z[finite].min()), float(z[finite].max())
-    if zmax - zmin < 1e-6:
-        zmin, zmax = zmin - 0.05, zmax + 0.05
-    norm = colors.Normalize(zmin, zmax)
-    cmap = colors.LinearSegmentedColormap.from_list("ground", ["#5e8c4a", "#a7b86c", "#d9c98f", "#b08b5c", "#8a6a4a"])
-    filled = np.where(finite, z, zmin)
-    step = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
-    light = colors.LightSource(azdeg=315, altdeg=40)
-    rgb = light.shade(filled, cmap=cmap, norm=norm, blend_mode="soft", vert_exag=1.0, dx=step, dy=step)
-    rgb[..., 3] = np.where(finite, 1.0, 0.0)
-    ax.imshow(rgb, extent=(xs[0], xs[-1], ys[0], ys[-1]), origin="lower", interpolation="bilinear", zorder=0)
-    bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.85, pad=0.02, label="ground height (m)")
-    bar.ax.tick_params(labelsize="small")
-
-
-def _channel_layer(ax, world, box, alpha):
-    """Channel band, safety margin, border, centerline and border balls."""
-    ch = world.scenario.channel
-    hw, sd = float(ch.half_width), float(world.obstacles.safety_distance)
-    xs, ys = _grid_axes(box)
-    d = _polyline_distance_grid(xs, ys, ch.centerline)
-    inner = max(hw - sd, 0.0)
-    if inner > 0:
-        ax.contourf(xs, ys, d, levels=[-1.0, inner], colors=[_BAND], alpha=alpha, zorder=1)
-        ax.contour(xs, ys, d, levels=[inner], colors=[_BORDER], linewidths=0.6, linestyles=":", zorder=2)
-    if sd > 0:
-        ax.contourf(xs, ys, d, levels=[inner, hw], colors=[_MARGIN], alpha=alpha, zorder=1)
-    ax.contour(xs, ys, d, levels=[hw], colors=[_BORDER], linewidths=1.3, zorder=2)
-    line = np.asarray(ch.centerline, np.float64)
-    ax.plot(line[:, 0], line[:, 1], ls="--", lw=0.9, color=_BORDER, alpha=0.8, zorder=2)
-    obs = world.obstacles
-    fict = ~obs.real
-    if np.any(fict):
-        _circles(
-            ax,
-            obs.centers[fict],
-            obs.radii[fict],
-            facecolors="none",
-            edgecolors="#7f8c99",
-            linewidths=0.4,
-            alpha=0.45,
-            zorder=2,
-        )
-    handles = [Patch(facecolor=_BAND, edgecolor=_BORDER, label=f"channel (half width {hw:g} m)")]
-    if sd > 0:
-        handles.append(Patch(facecolor=_MARGIN, edgecolor="none", label=f"safety margin ({sd:g} m)"))
-    handles.append(Line2D([], [], ls="--", color=_BORDER, lw=0.9, label="centerline"))
-    if np.any(fict):
-        handles.append(Line2D([], [], ls="none", marker="o", mfc="none", mec="#7f8c99", label="border balls"))
-    return handles
-
-
-def _obstacle_layer(ax, world):
-    obs = world.obstacles
-    if not np.any(obs.real):
-        return []
-    c, r = obs.centers[obs.real], obs.radii[obs.real]
-    _circles(ax, c, r, facecolors="#8c8c8c", edgecolors="#3d3d3d", linewidths=0.8, zorder=3)
-    _circles(
-        ax,
-        c,
-        r + obs.safety_distance,
-        facecolors="none",
-        edgecolors="#3d3d3d",
-        linewidths=0.8,
-        linestyles="--",
-        zorder=3,
-    )
-    return [Patch(facecolor="#8c8c8c", edgecolor="#3d3d3d", label=f"obstacles (+{obs.safety_distance:g} m dashed)")]
-
-
-def _subgoal_layer(ax, world):
-    s = world.scenario
-    goals = np.asarray([g.position for g in s.subgoals], np.float64)
-    tol = np.asarray([g.tolerance for g in s.subgoals], np.float64)
-    _circles(ax, goals, tol, facecolors="#ffffff30", edgecolors="#1f3b73", linewidths=1.2, zorder=4)
-    for i, ((x, y), r) in enumerate(zip(goals, tol)):
-        ax.text(
-            x + 0.71 * r,
-            y + 0.71 * r,
-            str(i + 1),
-            ha="center",
-            va="center",
-            fontsize=9,
-            fontweight="bold",
-            color="#1f3b73",
-            zorder=8,
-            bbox=dict(boxstyle="circle,pad=0.2", fc="white", ec="#1f3b73", lw=0.8, alpha=0.9),
-        )
-    return [Line2D([], [], ls="none", marker="o", ms=9, mfc="none", mec="#1f3b73", label="subgoals (tolerance)")]
-
-
-def _placement_layer(ax, world, placements, plan_colors):
-    if placements is None or not placements.size:
-        return []
-    goals = np.asarray([g.position for g in world.scenario.subgoals], np.float64)
-    k, n = placements.shape[:2]
-    pts = placements.reshape(-1, 2)
-    cols = np.repeat(plan_colors[:k], n, axis=0)
-    base = np.tile(goals[:n], (k, 1))
-    moved = np.hypot(*(pts - base).T) > 1e-6
-    if np.any(moved):
-        segs = np.stack([base[moved], pts[moved]], axis=1)
-        ax.add_collection(LineCollection(segs, colors=cols[moved], linewidths=0.6, alpha=0.7, zorder=5))
-    ax.scatter(pts[:, 0], pts[:, 1], s=28, marker="X", c=cols, edgecolors="black", linewidths=0.4, zorder=7)
-    return [Line2D([], [], ls="none", marker="X", mfc="#888888", mec="black", label="target placements")]
-
-
 def _hull_xy(world, positions_xy):
+    """The hull balls' rows of ``positions_xy`` ``(..., n_masses, 2)`` (m): ``(..., n_hull, 2)``."""
     return positions_xy[..., np.asarray(world.hull), :]
 
 
@@ -356,7 +163,7 @@ class _Plot:
         self.time = None
         if rec is not None:
             time, positions, masses = rec
-            positions = _clean(positions[:k])
+            positions = map_layers.drawable(positions[:k])
             hull_cols = _columns(masses, world.hull, "hull")
             ref_cols = _columns(masses, world.vehicle.reference, "reference")
             self.time = time
@@ -364,7 +171,7 @@ class _Plot:
             ref = positions[:, :, ref_cols].mean(axis=2)  # (k, R, dim)
             self.ref = np.concatenate([np.broadcast_to(self.ref_start, (k, 1, ref.shape[-1])), ref], axis=1)
 
-        self.box = _extent(world, self.placements, self.start_hull)
+        self.box = map_layers.extent(world, self.placements, self.start_hull)
         self.fig = Figure(figsize=self._figsize(world, self.box), layout="constrained", dpi=100)
         FigureCanvasAgg(self.fig)
         if world.dim == 3:
@@ -392,14 +199,16 @@ class _Plot:
         world, ax = self.world, self.ax
         box = self.box
         if world.terrain is not None:
-            _terrain_layer(self.fig, ax, world)
-        handles = _channel_layer(ax, world, box, alpha=0.9 if world.terrain is None else 0.3)
-        handles += _obstacle_layer(ax, world)
-        handles += _subgoal_layer(ax, world)
-        handles += _placement_layer(ax, world, self.placements, self.plan_colors)
+            map_layers.terrain(self.fig, ax, world)
+        handles = map_layers.channel(ax, world, box, alpha=0.9 if world.terrain is None else 0.3)
+        handles += map_layers.obstacles(ax, world)
+        handles += map_layers.subgoals(ax, world)
+        handles += map_layers.placements(ax, world, self.placements, self.plan_colors)
         r = np.asarray(world.hull_radii, np.float64)
         self.hull_radii = r
-        _circles(ax, self.start_hull, r, facecolors="#ffffff80", edgecolors="black", linewidths=0.9, zorder=4.4)
+        map_layers.circles(
+            ax, self.start_hull, r, facecolors="#ffffff80", edgecolors="black", linewidths=0.9, zorder=4.4
+        )
         handles.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="black", label="start pose"))
 
         self.traces = self.side_traces = self.balls = None
@@ -431,7 +240,7 @@ class _Plot:
             else:
                 n_final = min(_N_FINAL, k)
                 for p in range(n_final):
-                    _circles(
+                    map_layers.circles(
                         ax,
                         self.hull[p, -1],
                         r,
@@ -671,4 +480,66 @@ def render(world, out, *, metrics=None, records=None, placements=None, title=Non
                 plot.fig.savefig(tmp, format=suffix[1:], dpi=120)
     finally:
         plot.fig.clear()
+    return out
+
+
+# -- teleoperation ------------------------------------------------------------
+
+
+def teleop_plot(world, result, path) -> Path:
+    """Draw a teleoperation into the image file ``path`` (format from its suffix; none: PNG), atomically.
+
+    Left, the top view (m): the world's channel, obstacles and subgoals, the vehicle's reference-point path,
+    the target (the proxy) and the device's command in the world. Right, the force felt at the hand (N, both
+    components and the magnitude) against time (s); the titles give the outcome and the device.
+
+    Args:
+      world: the :class:`~planning.world.World` that was driven.
+      result: the :class:`~planning.teleop.TeleopResult` (its ``trace``: ``time`` ``(T,)``, ``felt_force``,
+        ``target``, ``device_target`` ``(T, 2)``, ``vehicle`` ``(T', n_masses, dim)``; its ``metrics`` and
+        ``device``).
+      path: the file to write.
+
+    Returns:
+      the :class:`~pathlib.Path` written.
+    """
+    tr = result.trace
+    fig = Figure(figsize=(12, 5))
+    FigureCanvasAgg(fig)
+    ax, af = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.3]})
+    ref = np.asarray(world.vehicle.reference)
+    masses = list(np.asarray(world.vehicle.masses))
+    cols = [masses.index(i) for i in ref]
+    path_xy = tr["vehicle"][:, cols, :2].mean(axis=1)
+    box = map_layers.extent(world, tr["target"][None], path_xy[:1])
+    map_layers.channel(ax, world, box, 0.6)
+    map_layers.obstacles(ax, world)
+    map_layers.subgoals(ax, world)
+    ax.plot(path_xy[:, 0], path_xy[:, 1], color="#c0392b", lw=1.6, label="vehicle")
+    ax.plot(tr["target"][:, 0], tr["target"][:, 1], color="#2c7fb8", lw=1.2, label="target (proxy)")
+    ax.plot(
+        tr["device_target"][:, 0], tr["device_target"][:, 1], color="#2c7fb8", lw=0.8, ls=":", label="device command"
+    )
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="lower left", fontsize="small")
+    m = result.metrics
+    ax.set_title(("passes" if m["success"] else f"fails: {m['failure']}")[:70], fontsize="medium")
+    t = tr["time"]
+    felt = tr["felt_force"]
+    af.plot(t, felt[:, 0], lw=0.8, label="felt x")
+    af.plot(t, felt[:, 1], lw=0.8, label="felt y")
+    af.plot(t, np.linalg.norm(felt, axis=1), color="black", lw=1.0, label="|felt|")
+    af.set_xlabel("time (s)")
+    af.set_ylabel("force at the hand (N)")
+    af.set_title(f"force felt at the hand ({result.device.name}, {result.device.haptic_rate:g} Hz)", fontsize="medium")
+    af.grid(alpha=0.3)
+    af.legend(fontsize="small")
+    fig.tight_layout()
+    out = Path(os.path.abspath(Path(path).expanduser()))
+    with atomic_target(out, suffix=out.suffix or ".png") as tmp:
+        fig.savefig(tmp)
     return out
