@@ -12,22 +12,14 @@ trajectories, the force felt at the hand and a PNG into ``--out``.
 randomized operators, inside the passivity margin; writes a device file
 with the tuned ``[coupling]``.
 
-Gesture files: ``.json`` with ``points`` (via points, ``[[x, y], ...]``) and
-``durations`` (seconds per segment) or ``speed`` (m/s), optional ``dwell``
-(s); or ``times`` and ``positions`` (a recorded trajectory). ``frame`` is
-``"world"`` (default: target positions in the world, m) or ``"handle"``
-(handle positions, m). ``.csv`` (columns ``t, x, y``, a header line
-allowed) and ``.npy`` (``(n, 3)``) are recorded trajectories in the world
-frame.
+Gesture files are described and read in :mod:`planning.gestures`.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import io
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -45,7 +37,7 @@ from planning.cli_support import (
     scenario_path,
 )
 
-__all__ = ["add_parser", "load_gesture"]
+__all__ = ["add_parser"]
 
 
 def _device_config(path):
@@ -118,124 +110,6 @@ def cmd_analyze(args):
     return EXIT_OK
 
 
-# -- gestures --------------------------------------------------------------------------------------
-
-
-def load_gesture(path, workspace):
-    """A :class:`~haptics.operator.Gesture` in the handle frame from a gesture file (see the module docstring)."""
-    from haptics import operator
-
-    path = Path(path)
-    if not path.is_file():
-        raise BadInput(f"{path}: gesture file not found")
-    frame = "world"
-    try:
-        if path.suffix == ".json":
-            try:
-                raw = json.loads(path.read_text())
-            except json.JSONDecodeError as err:
-                raise BadInput(f"{path}: invalid JSON: {err}") from None
-            if not isinstance(raw, dict):
-                raise BadInput(f"{path}: expected a JSON object with 'points' or 'times' and 'positions'")
-            known = {"frame", "points", "durations", "speed", "dwell", "times", "positions"}
-            for key in raw:
-                if key not in known:
-                    raise BadInput(f"{path}: unknown key {key!r}; valid keys: {', '.join(sorted(known))}")
-            frame = raw.get("frame", "world")
-            if frame not in ("world", "handle"):
-                raise BadInput(f"{path}: frame: expected 'world' or 'handle', found {frame!r}")
-            if "points" in raw:
-                pts = _array(path, "points", raw["points"], 2)
-                if len(pts) < 2:
-                    raise BadInput(f"{path}: points: expected at least two [x, y] points, found {len(pts)}")
-                if ("durations" in raw) == ("speed" in raw):
-                    raise BadInput(f"{path}: give one of 'durations' (s per segment) and 'speed' (m/s)")
-                dwell = _number(path, "dwell", raw.get("dwell", 0.0), ge=0.0)
-                pts_h = pts if frame == "handle" else workspace.to_handle(pts)
-                if "durations" in raw:
-                    d = np.atleast_1d(np.asarray(raw["durations"], dtype=object))
-                    d = np.asarray([_number(path, f"durations[{i}]", v, gt=0.0) for i, v in enumerate(d)])
-                    if len(d) not in (1, len(pts) - 1):
-                        raise BadInput(
-                            f"{path}: durations: expected {len(pts) - 1} values (one per segment), found {len(d)}"
-                        )
-                    return operator.minimum_jerk(pts_h, durations=np.broadcast_to(d, (len(pts) - 1,)), dwell=dwell)
-                speed = _number(path, "speed", raw["speed"], gt=0.0)
-                world_len = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-                if frame == "handle":
-                    world_len = world_len * workspace.scale
-                return operator.minimum_jerk(pts_h, durations=np.maximum(world_len / speed, 1e-3), dwell=dwell)
-            if "times" not in raw or "positions" not in raw:
-                raise BadInput(f"{path}: expected 'points' (via points) or 'times' and 'positions' (a recording)")
-            times = _array(path, "times", raw["times"], None)
-            pos = _array(path, "positions", raw["positions"], 2)
-        elif path.suffix in (".csv", ".npy"):
-            if path.suffix == ".npy":
-                data = np.load(path, allow_pickle=False)
-            else:
-                text = path.read_text()
-                rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
-                if rows and not _is_float(rows[0][0]):
-                    rows = rows[1:]
-                try:
-                    data = np.asarray([[float(v) for v in r] for r in rows])
-                except ValueError as err:
-                    raise BadInput(f"{path}: expected numbers in columns t, x, y: {err}") from None
-            data = np.asarray(data, np.float64)
-            if data.ndim != 2 or data.shape[1] != 3 or len(data) < 1:
-                raise BadInput(f"{path}: expected columns t, x, y (shape (n, 3)), found shape {data.shape}")
-            times, pos = data[:, 0], data[:, 1:]
-        else:
-            raise BadInput(f"{path}: a gesture is .json, .csv or .npy, not '{path.suffix}'")
-    except (OSError, ValueError) as err:  # BadInput is neither: it passes through
-        raise BadInput(f"{path}: cannot read the gesture: {err}") from None
-    if len(times) != len(pos):
-        raise BadInput(f"{path}: {len(times)} times for {len(pos)} positions")
-    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(pos))):
-        raise BadInput(f"{path}: times and positions must be finite numbers")
-    if np.any(np.diff(times) <= 0):
-        i = int(np.argmax(np.diff(times) <= 0)) + 1
-        raise BadInput(f"{path}: times must increase strictly (times[{i}] = {times[i]!r} after {times[i - 1]!r})")
-    if times[0] < 0:
-        raise BadInput(f"{path}: times must start at 0 or later, found {times[0]!r}")
-    pos_h = pos if frame == "handle" else workspace.to_handle(pos)
-    if times[0] > 0:
-        times, pos_h = np.concatenate([[0.0], times]), np.vstack([pos_h[:1], pos_h])
-    return operator.recorded(times, pos_h)
-
-
-def _is_float(text):
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
-
-
-def _number(path, key, value, *, gt=None, ge=None):
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise BadInput(f"{path}: {key}: expected a finite number, found {value!r}")
-    if (gt is not None and not value > gt) or (ge is not None and not value >= ge):
-        bound = f"> {gt:g}" if gt is not None else f">= {ge:g}"
-        raise BadInput(f"{path}: {key}: expected a number {bound}, found {value!r}")
-    return float(value)
-
-
-def _array(path, key, value, width):
-    try:
-        arr = np.asarray(value, np.float64)
-    except (TypeError, ValueError):
-        raise BadInput(f"{path}: {key}: expected numbers, found {value!r:.60}") from None
-    if width is None:
-        if arr.ndim != 1:
-            raise BadInput(f"{path}: {key}: expected a list of numbers, found shape {arr.shape}")
-    elif arr.ndim != 2 or arr.shape[1] != width:
-        raise BadInput(f"{path}: {key}: expected a list of [x, y] pairs, found shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise BadInput(f"{path}: {key}: expected finite numbers")
-    return arr
-
-
 # -- teleop ----------------------------------------------------------------------------------------
 
 
@@ -258,7 +132,7 @@ def _teleop_setup(args, world, config):
 
 
 def cmd_teleop(args):
-    from planning import render
+    from planning import gestures, render
     from planning import teleop as teleop_lib
 
     path = scenario_path(args.scenario)
@@ -275,7 +149,10 @@ def cmd_teleop(args):
     world = make_world(scn, path, memory_budget(args))
     workspace, coupling = _teleop_setup(args, world, config)
     if args.gesture:
-        gesture = load_gesture(args.gesture, workspace)
+        try:
+            gesture = gestures.load(args.gesture, workspace)
+        except gestures.GestureError as err:
+            raise BadInput(str(err)) from None
     else:
         gesture = teleop_lib.auto_gesture(world, config.device, workspace, speed=args.speed)
     try:
