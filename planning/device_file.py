@@ -45,6 +45,10 @@ default (:class:`haptics.device.ModuleParams`, :class:`haptics.operator.Hand`,
 
 Problems are reported like a scenario's: file, key path, what was expected
 and what was found, all at once (:class:`~planning.scenario.ScenarioError`).
+
+:func:`dump` writes a :class:`DeviceConfig` back (``physplan haptics
+tune-gains --out``), every table filled in, so that :func:`load` reads the
+same device, hand, coupling and workspace.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+
+import numpy as np
 
 from haptics import coupling as coupling_lib
 from haptics import device as device_lib
@@ -71,7 +77,7 @@ from planning.scenario import (
     read_toml,
 )
 
-__all__ = ["KINDS", "DeviceConfig", "from_dict", "load"]
+__all__ = ["KINDS", "DeviceConfig", "coupling_table", "dump", "from_dict", "load", "to_dict", "workspace_table"]
 
 SCHEMA_VERSION = 1
 KINDS = {
@@ -189,3 +195,70 @@ def load(path=None) -> DeviceConfig:
     if path is None:
         return from_dict({})
     return from_dict(read_toml(path), path=path)
+
+
+def coupling_table(coupling) -> dict:
+    """The ``[coupling]`` table of a :class:`~haptics.coupling.VirtualCoupling`: its four gains as floats.
+
+    ``stiffness`` (N/m), ``damping`` (N*s/m), ``proxy_mass`` (kg), ``proxy_drag`` (N*s/m), world units.
+    """
+    return {k: float(np.asarray(getattr(coupling, k))) for k in ("stiffness", "damping", "proxy_mass", "proxy_drag")}
+
+
+def workspace_table(workspace) -> dict:
+    """The ``[workspace]`` table of a :class:`~haptics.coupling.Workspace`.
+
+    ``scale`` (world m per handle m), ``offset`` (``[x, y]``, world m) and ``force_scale`` (handle N per world N).
+    """
+    return {"scale": workspace.scale, "offset": list(workspace.offset), "force_scale": workspace.force_scale}
+
+
+def _device_table(device):
+    """The ``[device]`` table; a device that is none of :data:`KINDS` is written as the 2-D stick it is built on."""
+    table = {
+        "kind": device.name if device.name in KINDS else "stick_2d",
+        "haptic_rate": device.haptic_rate,
+        "delay": device.delay,
+    }
+    if device.name != "six_dof":  # a six-DOF device has a lever, not a ratio, and no arm mass to write
+        table["ratio"] = float(device.ratio[0])
+        table["arm_mass"] = float(device.arm_mass[0])
+    return table
+
+
+def to_dict(config: DeviceConfig) -> dict:
+    """The device file of ``config`` as a dict of TOML tables, the inverse of :func:`from_dict`.
+
+    ``schema``, ``[device]``, ``[module]`` and ``[hand]`` always; ``[coupling]`` and ``[workspace]`` when
+    ``config`` has them (``None`` leaves them to be chosen from the scenario).
+    """
+    device = config.device
+    doc = {
+        "schema": SCHEMA_VERSION,
+        "device": _device_table(device),
+        "module": {
+            f.name: float(np.asarray(getattr(device.module, f.name))) for f in dataclasses.fields(device.module)
+        },
+        "hand": {k: float(np.asarray(getattr(config.hand, k))) for k in ("mass", "damping", "stiffness")},
+    }
+    if config.coupling is not None:
+        doc["coupling"] = coupling_table(config.coupling)
+    if config.workspace is not None:
+        doc["workspace"] = workspace_table(config.workspace)
+    return doc
+
+
+def dump(config: DeviceConfig, path, *, comment: str | None = None) -> Path:
+    """Write ``config`` as a device file (TOML, atomically) that :func:`load` reads back; returns the path.
+
+    ``comment``, if given, is the file's first line (after ``# ``).
+
+    Raises:
+      OSError: the file could not be written.
+    """
+    import tomli_w
+
+    from mass_net.files import write_atomic
+
+    head = "" if comment is None else f"# {comment}\n"
+    return write_atomic(path, head + tomli_w.dumps(to_dict(config)))

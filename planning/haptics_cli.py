@@ -12,7 +12,11 @@ trajectories, the force felt at the hand and a PNG into ``--out``.
 randomized operators, inside the passivity margin; writes a device file
 with the tuned ``[coupling]``.
 
-Gesture files are described and read in :mod:`planning.gestures`.
+This module parses the arguments, calls the library and prints: gesture
+files are read by :mod:`planning.gestures`, device files read and written by
+:mod:`planning.device_file`, the tuning problem and its figures come from
+:mod:`planning.teleop_tuning`, the teleoperation's picture from
+:func:`planning.render.teleop_plot`.
 """
 
 from __future__ import annotations
@@ -205,36 +209,11 @@ def cmd_teleop(args):
 # -- tune-gains ------------------------------------------------------------------------------------
 
 
-def tuning_problem(world, config, workspace, coupling, *, operators, seed, duration=1.5):
-    """``(teleop, hands, gesture)`` for gain tuning: the target held against the targets' own law (a jammed vehicle)."""
-    import jax
-    import jax.numpy as jnp
-
-    from haptics import coupling as coupling_lib
-    from haptics import operator
-
-    dev = config.device
-    t = world.targets
-    env = coupling_lib.SpringWorld(
-        stiffness=t.stiffness, damping=t.damping, anchor=jnp.asarray(workspace.offset), dt=world.dt
-    )
-    tele = coupling_lib.Teleoperation(dev, env, workspace, coupling, start=np.asarray(workspace.offset))
-    hands = operator.random_hands(jax.random.PRNGKey(seed), operators)
-    rate = dev.haptic_rate
-    time_s = np.arange(int(round(duration * rate)) + 1) / rate
-    ramp = np.clip(time_s / 0.2, 0.0, 1.0)
-    amp = 0.2 * 0.5 * dev.stroke()
-    gesture = np.stack(
-        [amp[0] * np.sin(2 * np.pi * 1.5 * time_s) * ramp, amp[1] * np.sin(2 * np.pi * 0.9 * time_s) * ramp], axis=1
-    )
-    return tele, hands, gesture
-
-
 def cmd_tune_gains(args):
-    import tomli_w
     from tqdm import tqdm
 
     from haptics import analysis
+    from planning import device_file, teleop_tuning
 
     path = scenario_path(args.scenario)
     scn = load_scenario(args.scenario)
@@ -248,7 +227,7 @@ def cmd_tune_gains(args):
     world = make_world(scn, path, memory_budget(args))
     workspace, coupling = _teleop_setup(args, world, config)
     try:
-        tele, hands, gesture = tuning_problem(
+        tele, hands, gesture = teleop_tuning.tuning_problem(
             world, config, workspace, coupling, operators=args.operators, seed=args.seed
         )
     except ValueError as err:
@@ -262,15 +241,17 @@ def cmd_tune_gains(args):
     result = analysis.tune_gains(tele, hands, gesture, iters=args.iters, margin=args.margin, progress=progress)
     bar.close()
     tuned = result["coupling"]
-    energy = _observer_min(tele.with_coupling(tuned), hands, gesture)
-    tracking = {name: _tracking_bandwidth(tele, c) for name, c in (("initial", coupling), ("tuned", tuned))}
+    energy = teleop_tuning.min_observer_energy(tele.with_coupling(tuned), hands, gesture)
+    tracking = {
+        name: teleop_tuning.tracking_bandwidth(tele, c) for name, c in (("initial", coupling), ("tuned", tuned))
+    }
     report = {
         "scenario": str(path),
         "device": config.device.name,
         "operators": args.operators,
-        "initial_coupling": _coupling_dict(coupling),
-        "tuned_coupling": _coupling_dict(tuned),
-        "workspace": {"scale": workspace.scale, "offset": list(workspace.offset), "force_scale": workspace.force_scale},
+        "initial_coupling": device_file.coupling_table(coupling),
+        "tuned_coupling": device_file.coupling_table(tuned),
+        "workspace": device_file.workspace_table(workspace),
         "initial_transparency_error": result["initial"],
         "final_transparency_error": result["final"],
         "passivity_margin_n_s_per_m": result["margin"],
@@ -283,18 +264,8 @@ def cmd_tune_gains(args):
     if args.report:
         write_atomic(args.report, json.dumps(json_clean(report), indent=1))
     if args.out:
-        doc = {
-            "schema": 1,
-            "device": _device_table(config.device),
-            "module": {
-                f.name: float(np.asarray(getattr(config.device.module, f.name)))
-                for f in dataclasses.fields(config.device.module)
-            },
-            "hand": {k: float(np.asarray(getattr(config.hand, k))) for k in ("mass", "damping", "stiffness")},
-        }
-        doc["coupling"] = _coupling_dict(tuned)
-        doc["workspace"] = report["workspace"]
-        write_atomic(args.out, "# written by physplan haptics tune-gains\n" + tomli_w.dumps(doc))
+        tuned_config = dataclasses.replace(config, coupling=tuned, workspace=workspace)
+        device_file.dump(tuned_config, args.out, comment="written by physplan haptics tune-gains")
     print(
         f"{scn.name}: coupling tuned over {args.operators} randomized operators ({config.device.name}, "
         f"{config.device.haptic_rate:g} Hz)"
@@ -309,52 +280,6 @@ def cmd_tune_gains(args):
     if args.out:
         print(f"wrote {args.out} (physplan haptics teleop --device {args.out})")
     return EXIT_OK
-
-
-def _observer_min(tele, hands, gesture):
-    import jax
-    import jax.numpy as jnp
-
-    from haptics import coupling as coupling_lib
-
-    g = jnp.asarray(gesture, jnp.float32)
-
-    def one(hand):
-        *_, tr = coupling_lib.cosimulate(
-            tele.device, tele.renderer(), g, hand=hand, record=lambda out, info: out["energy"]
-        )
-        return jnp.min(tr)
-
-    return float(jnp.min(jax.jit(jax.vmap(one))(hands)))
-
-
-def _tracking_bandwidth(tele, c):
-    """-3 dB frequency (Hz) of a free target following the operator's gesture through coupling ``c``."""
-    import jax.numpy as jnp
-
-    from haptics import analysis
-    from haptics import coupling as coupling_lib
-
-    free = coupling_lib.SpringWorld(
-        stiffness=0.0, damping=0.0, anchor=jnp.asarray(tele.workspace.offset), dt=tele.environment.dt
-    )
-    f = np.logspace(np.log10(0.2), np.log10(20.0), 12)
-    loop = coupling_lib.Teleoperation(tele.device, free, tele.workspace, c, start=tele.start)
-    return analysis.bandwidth(f, analysis.closed_loop_response(loop, f, settle_s=1.0 / f[0])["tracking"])
-
-
-def _coupling_dict(c):
-    return {k: float(np.asarray(getattr(c, k))) for k in ("stiffness", "damping", "proxy_mass", "proxy_drag")}
-
-
-def _device_table(dev):
-    from planning.device_file import KINDS
-
-    table = {"kind": dev.name if dev.name in KINDS else "stick_2d", "haptic_rate": dev.haptic_rate, "delay": dev.delay}
-    if dev.name != "six_dof":
-        table["ratio"] = float(dev.ratio[0])
-        table["arm_mass"] = float(dev.arm_mass[0])
-    return table
 
 
 # -- parser ----------------------------------------------------------------------------------------

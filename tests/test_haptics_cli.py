@@ -146,3 +146,19 @@ def test_tune_gains_writes_a_device_file_that_teleop_runs(tmp_path, capsys):
     assert config.workspace.force_scale == pytest.approx(rep["workspace"]["force_scale"])
     out = tmp_path / "run"
     assert cli.main(["haptics", "teleop", "--auto", "--device", str(tuned), "--out", str(out), "--duration", "2"]) == 0
+
+
+def test_a_device_file_written_reads_back_as_the_same_device(tmp_path):
+    from haptics import coupling as coupling_lib
+
+    original = device_file.from_dict(
+        {"device": {"kind": "stick_2d", "haptic_rate": 2000.0, "delay": 2}, "hand": {"mass": 0.4}}
+    )
+    tuned = coupling_lib.VirtualCoupling(stiffness=321.5, damping=0.125, proxy_mass=0.75, proxy_drag=12.0)
+    workspace = coupling_lib.Workspace(scale=400.0, offset=(-1.5, 2.25), force_scale=2e-3)
+    config = device_file.DeviceConfig(original.device, original.hand, tuned, workspace)
+    path = device_file.dump(config, tmp_path / "d.toml", comment="a test")
+    assert path.read_text().startswith("# a test\n")
+    back = device_file.load(path)
+    assert device_file.to_dict(back) == device_file.to_dict(config)
+    assert back.device.describe() == config.device.describe() and back.device.substeps == config.device.substeps
