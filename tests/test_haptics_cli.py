@@ -139,7 +139,10 @@ def test_tune_gains_writes_a_device_file_that_teleop_runs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "transparency error" in text and "passivity margin" in text
     rep = json.loads(report.read_text())
-    assert rep["final_transparency_error"] <= rep["initial_transparency_error"]
+    # "final" is the best iterate, so it can never exceed "initial": only a strict gain shows adam moved the
+    # gains downhill. The run is seeded (2 operators, 4 iterations) and drops the error by about 25 % here
+    # (0.174 -> 0.131); 10 % is far above float32 noise yet leaves room for another platform's rounding.
+    assert rep["final_transparency_error"] < 0.9 * rep["initial_transparency_error"]
     assert rep["passivity_margin_n_s_per_m"] > 0 and rep["min_energy_j"] >= -1e-9
     config = device_file.load(tuned)
     assert float(config.coupling.stiffness) == pytest.approx(rep["tuned_coupling"]["stiffness"])
