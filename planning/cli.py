@@ -5,7 +5,8 @@
 ``physplan tune SCENARIO``: move the target placements until the vehicle passes;
 ``physplan render SCENARIO --out FILE``: draw the world and its rollouts;
 ``physplan haptics analyze | teleop | tune-gains``: the force-feedback device
-(:mod:`planning.haptics_cli`); ``physplan cache info | clear``: the compiled programs.
+(:mod:`planning.haptics_cli`); ``physplan cache info | clear``: the compiled programs;
+``physplan --version``: physplan's version with jax's and jaxlib's.
 ``evaluate`` lives in :mod:`planning.evaluate_cli`; what the commands share
 (bad input, files, scenarios, worlds, common options) in :mod:`planning.cli_support`.
 
@@ -23,6 +24,7 @@ does not fit is refused with exit status 2, naming the key or option to change.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import os
 import sys
@@ -190,11 +192,21 @@ def cmd_cache(args):
     return EXIT_OK
 
 
+def _version_line() -> str:
+    """``physplan X (jax Y, jaxlib Z)``: the installed versions, read from the package metadata.
+
+    The metadata, not ``jax.__version__``: ``--version`` answers without importing jax.
+    """
+    v = importlib.metadata.version
+    return f"physplan {v('physplan')} (jax {v('jax')}, jaxlib {v('jaxlib')})"
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="physplan",
         description="Predict what a vehicle really does when it executes a plan (Jimenez, Luciani & Laugier 1993).",
     )
+    parser.add_argument("--version", action="version", version=_version_line())
     sub = parser.add_subparsers(dest="command", required=True)
     ev = sub.add_parser("evaluate", help="roll out target placements and judge them")
     ev.add_argument("scenario", nargs="?", help=f"scenario TOML (default: the embedded {DEFAULT_SCENARIO})")

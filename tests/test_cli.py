@@ -130,6 +130,20 @@ def test_interrupted_and_resumed_evaluate_equals_an_uninterrupted_one(tmp_path, 
     assert cli.main([*other, "--resume"]) == 2
 
 
+def test_version_names_physplan_jax_and_jaxlib(capsys):
+    import importlib.metadata
+
+    import jax
+    import jaxlib
+
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--version"])
+    assert exit_info.value.code == 0
+    line = capsys.readouterr().out
+    physplan = importlib.metadata.version("physplan")
+    assert line == f"physplan {physplan} (jax {jax.__version__}, jaxlib {jaxlib.__version__})\n"
+
+
 def test_default_scenario_is_the_corridor_and_passes(capsys):
     assert cli.main(["evaluate", "--quiet"]) == 0
     out = capsys.readouterr().out
