@@ -12,22 +12,18 @@ trajectories, the force felt at the hand and a PNG into ``--out``.
 randomized operators, inside the passivity margin; writes a device file
 with the tuned ``[coupling]``.
 
-Gesture files: ``.json`` with ``points`` (via points, ``[[x, y], ...]``) and
-``durations`` (seconds per segment) or ``speed`` (m/s), optional ``dwell``
-(s); or ``times`` and ``positions`` (a recorded trajectory). ``frame`` is
-``"world"`` (default: target positions in the world, m) or ``"handle"``
-(handle positions, m). ``.csv`` (columns ``t, x, y``, a header line
-allowed) and ``.npy`` (``(n, 3)``) are recorded trajectories in the world
-frame.
+This module parses the arguments, calls the library and prints: gesture
+files are read by :mod:`planning.gestures`, device files read and written by
+:mod:`planning.device_file`, the tuning problem and its figures come from
+:mod:`planning.teleop_tuning`, the teleoperation's picture from
+:func:`planning.render.teleop_plot`.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import io
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -45,7 +41,7 @@ from planning.cli_support import (
     scenario_path,
 )
 
-__all__ = ["add_parser", "load_gesture"]
+__all__ = ["add_parser"]
 
 
 def _device_config(path):
@@ -118,124 +114,6 @@ def cmd_analyze(args):
     return EXIT_OK
 
 
-# -- gestures --------------------------------------------------------------------------------------
-
-
-def load_gesture(path, workspace):
-    """A :class:`~haptics.operator.Gesture` in the handle frame from a gesture file (see the module docstring)."""
-    from haptics import operator
-
-    path = Path(path)
-    if not path.is_file():
-        raise BadInput(f"{path}: gesture file not found")
-    frame = "world"
-    try:
-        if path.suffix == ".json":
-            try:
-                raw = json.loads(path.read_text())
-            except json.JSONDecodeError as err:
-                raise BadInput(f"{path}: invalid JSON: {err}") from None
-            if not isinstance(raw, dict):
-                raise BadInput(f"{path}: expected a JSON object with 'points' or 'times' and 'positions'")
-            known = {"frame", "points", "durations", "speed", "dwell", "times", "positions"}
-            for key in raw:
-                if key not in known:
-                    raise BadInput(f"{path}: unknown key {key!r}; valid keys: {', '.join(sorted(known))}")
-            frame = raw.get("frame", "world")
-            if frame not in ("world", "handle"):
-                raise BadInput(f"{path}: frame: expected 'world' or 'handle', found {frame!r}")
-            if "points" in raw:
-                pts = _array(path, "points", raw["points"], 2)
-                if len(pts) < 2:
-                    raise BadInput(f"{path}: points: expected at least two [x, y] points, found {len(pts)}")
-                if ("durations" in raw) == ("speed" in raw):
-                    raise BadInput(f"{path}: give one of 'durations' (s per segment) and 'speed' (m/s)")
-                dwell = _number(path, "dwell", raw.get("dwell", 0.0), ge=0.0)
-                pts_h = pts if frame == "handle" else workspace.to_handle(pts)
-                if "durations" in raw:
-                    d = np.atleast_1d(np.asarray(raw["durations"], dtype=object))
-                    d = np.asarray([_number(path, f"durations[{i}]", v, gt=0.0) for i, v in enumerate(d)])
-                    if len(d) not in (1, len(pts) - 1):
-                        raise BadInput(
-                            f"{path}: durations: expected {len(pts) - 1} values (one per segment), found {len(d)}"
-                        )
-                    return operator.minimum_jerk(pts_h, durations=np.broadcast_to(d, (len(pts) - 1,)), dwell=dwell)
-                speed = _number(path, "speed", raw["speed"], gt=0.0)
-                world_len = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-                if frame == "handle":
-                    world_len = world_len * workspace.scale
-                return operator.minimum_jerk(pts_h, durations=np.maximum(world_len / speed, 1e-3), dwell=dwell)
-            if "times" not in raw or "positions" not in raw:
-                raise BadInput(f"{path}: expected 'points' (via points) or 'times' and 'positions' (a recording)")
-            times = _array(path, "times", raw["times"], None)
-            pos = _array(path, "positions", raw["positions"], 2)
-        elif path.suffix in (".csv", ".npy"):
-            if path.suffix == ".npy":
-                data = np.load(path, allow_pickle=False)
-            else:
-                text = path.read_text()
-                rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
-                if rows and not _is_float(rows[0][0]):
-                    rows = rows[1:]
-                try:
-                    data = np.asarray([[float(v) for v in r] for r in rows])
-                except ValueError as err:
-                    raise BadInput(f"{path}: expected numbers in columns t, x, y: {err}") from None
-            data = np.asarray(data, np.float64)
-            if data.ndim != 2 or data.shape[1] != 3 or len(data) < 1:
-                raise BadInput(f"{path}: expected columns t, x, y (shape (n, 3)), found shape {data.shape}")
-            times, pos = data[:, 0], data[:, 1:]
-        else:
-            raise BadInput(f"{path}: a gesture is .json, .csv or .npy, not '{path.suffix}'")
-    except (OSError, ValueError) as err:  # BadInput is neither: it passes through
-        raise BadInput(f"{path}: cannot read the gesture: {err}") from None
-    if len(times) != len(pos):
-        raise BadInput(f"{path}: {len(times)} times for {len(pos)} positions")
-    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(pos))):
-        raise BadInput(f"{path}: times and positions must be finite numbers")
-    if np.any(np.diff(times) <= 0):
-        i = int(np.argmax(np.diff(times) <= 0)) + 1
-        raise BadInput(f"{path}: times must increase strictly (times[{i}] = {times[i]!r} after {times[i - 1]!r})")
-    if times[0] < 0:
-        raise BadInput(f"{path}: times must start at 0 or later, found {times[0]!r}")
-    pos_h = pos if frame == "handle" else workspace.to_handle(pos)
-    if times[0] > 0:
-        times, pos_h = np.concatenate([[0.0], times]), np.vstack([pos_h[:1], pos_h])
-    return operator.recorded(times, pos_h)
-
-
-def _is_float(text):
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
-
-
-def _number(path, key, value, *, gt=None, ge=None):
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise BadInput(f"{path}: {key}: expected a finite number, found {value!r}")
-    if (gt is not None and not value > gt) or (ge is not None and not value >= ge):
-        bound = f"> {gt:g}" if gt is not None else f">= {ge:g}"
-        raise BadInput(f"{path}: {key}: expected a number {bound}, found {value!r}")
-    return float(value)
-
-
-def _array(path, key, value, width):
-    try:
-        arr = np.asarray(value, np.float64)
-    except (TypeError, ValueError):
-        raise BadInput(f"{path}: {key}: expected numbers, found {value!r:.60}") from None
-    if width is None:
-        if arr.ndim != 1:
-            raise BadInput(f"{path}: {key}: expected a list of numbers, found shape {arr.shape}")
-    elif arr.ndim != 2 or arr.shape[1] != width:
-        raise BadInput(f"{path}: {key}: expected a list of [x, y] pairs, found shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise BadInput(f"{path}: {key}: expected finite numbers")
-    return arr
-
-
 # -- teleop ----------------------------------------------------------------------------------------
 
 
@@ -258,6 +136,7 @@ def _teleop_setup(args, world, config):
 
 
 def cmd_teleop(args):
+    from planning import gestures, render
     from planning import teleop as teleop_lib
 
     path = scenario_path(args.scenario)
@@ -274,7 +153,10 @@ def cmd_teleop(args):
     world = make_world(scn, path, memory_budget(args))
     workspace, coupling = _teleop_setup(args, world, config)
     if args.gesture:
-        gesture = load_gesture(args.gesture, workspace)
+        try:
+            gesture = gestures.load(args.gesture, workspace)
+        except gestures.GestureError as err:
+            raise BadInput(str(err)) from None
     else:
         gesture = teleop_lib.auto_gesture(world, config.device, workspace, speed=args.speed)
     try:
@@ -302,7 +184,7 @@ def cmd_teleop(args):
         lines.append(",".join(f"{v:.6g}" for v in row))
     write_atomic(out / "felt_force.csv", "\n".join(lines) + "\n")
     write_atomic(out / "teleop.json", json.dumps(json_clean(summary), indent=1))
-    teleop_plot(world, result, out / "teleop.png")
+    render.teleop_plot(world, result, out / "teleop.png")
     m = result.metrics
     if not summary["device_finite"]:
         print("physplan: warning: the device's state went non-finite (see trace.npz)", file=sys.stderr)
@@ -324,87 +206,14 @@ def cmd_teleop(args):
     return EXIT_OK
 
 
-def teleop_plot(world, result, path):
-    """Top view (vehicle path, target, device command) and the felt force over time, as a PNG (atomic)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from haptics.analysis import _save
-    from planning import render
-
-    tr = result.trace
-    fig, (ax, af) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1, 1.3]})
-    ref = np.asarray(world.vehicle.reference)
-    masses = list(np.asarray(world.vehicle.masses))
-    cols = [masses.index(i) for i in ref]
-    path_xy = tr["vehicle"][:, cols, :2].mean(axis=1)
-    box = render._extent(world, tr["target"][None], path_xy[:1])
-    render._channel_layer(ax, world, box, 0.6)
-    render._obstacle_layer(ax, world)
-    render._subgoal_layer(ax, world)
-    ax.plot(path_xy[:, 0], path_xy[:, 1], color="#c0392b", lw=1.6, label="vehicle")
-    ax.plot(tr["target"][:, 0], tr["target"][:, 1], color="#2c7fb8", lw=1.2, label="target (proxy)")
-    ax.plot(
-        tr["device_target"][:, 0], tr["device_target"][:, 1], color="#2c7fb8", lw=0.8, ls=":", label="device command"
-    )
-    ax.set_xlim(box[0], box[2])
-    ax.set_ylim(box[1], box[3])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(loc="lower left", fontsize="small")
-    m = result.metrics
-    ax.set_title(("passes" if m["success"] else f"fails: {m['failure']}")[:70], fontsize="medium")
-    t = tr["time"]
-    felt = tr["felt_force"]
-    af.plot(t, felt[:, 0], lw=0.8, label="felt x")
-    af.plot(t, felt[:, 1], lw=0.8, label="felt y")
-    af.plot(t, np.linalg.norm(felt, axis=1), color="black", lw=1.0, label="|felt|")
-    af.set_xlabel("time (s)")
-    af.set_ylabel("force at the hand (N)")
-    af.set_title(f"force felt at the hand ({result.device.name}, {result.device.haptic_rate:g} Hz)", fontsize="medium")
-    af.grid(alpha=0.3)
-    af.legend(fontsize="small")
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-
-
 # -- tune-gains ------------------------------------------------------------------------------------
 
 
-def tuning_problem(world, config, workspace, coupling, *, operators, seed, duration=1.5):
-    """``(teleop, hands, gesture)`` for gain tuning: the target held against the targets' own law (a jammed vehicle)."""
-    import jax
-    import jax.numpy as jnp
-
-    from haptics import coupling as coupling_lib
-    from haptics import operator
-
-    dev = config.device
-    t = world.targets
-    env = coupling_lib.SpringWorld(
-        stiffness=t.stiffness, damping=t.damping, anchor=jnp.asarray(workspace.offset), dt=world.dt
-    )
-    tele = coupling_lib.Teleoperation(dev, env, workspace, coupling, start=np.asarray(workspace.offset))
-    hands = operator.random_hands(jax.random.PRNGKey(seed), operators)
-    rate = dev.haptic_rate
-    time_s = np.arange(int(round(duration * rate)) + 1) / rate
-    ramp = np.clip(time_s / 0.2, 0.0, 1.0)
-    amp = 0.2 * 0.5 * dev.stroke()
-    gesture = np.stack(
-        [amp[0] * np.sin(2 * np.pi * 1.5 * time_s) * ramp, amp[1] * np.sin(2 * np.pi * 0.9 * time_s) * ramp], axis=1
-    )
-    return tele, hands, gesture
-
-
 def cmd_tune_gains(args):
-    import tomli_w
     from tqdm import tqdm
 
     from haptics import analysis
+    from planning import device_file, teleop_tuning
 
     path = scenario_path(args.scenario)
     scn = load_scenario(args.scenario)
@@ -418,7 +227,7 @@ def cmd_tune_gains(args):
     world = make_world(scn, path, memory_budget(args))
     workspace, coupling = _teleop_setup(args, world, config)
     try:
-        tele, hands, gesture = tuning_problem(
+        tele, hands, gesture = teleop_tuning.tuning_problem(
             world, config, workspace, coupling, operators=args.operators, seed=args.seed
         )
     except ValueError as err:
@@ -432,15 +241,17 @@ def cmd_tune_gains(args):
     result = analysis.tune_gains(tele, hands, gesture, iters=args.iters, margin=args.margin, progress=progress)
     bar.close()
     tuned = result["coupling"]
-    energy = _observer_min(tele.with_coupling(tuned), hands, gesture)
-    tracking = {name: _tracking_bandwidth(tele, c) for name, c in (("initial", coupling), ("tuned", tuned))}
+    energy = teleop_tuning.min_observer_energy(tele.with_coupling(tuned), hands, gesture)
+    tracking = {
+        name: teleop_tuning.tracking_bandwidth(tele, c) for name, c in (("initial", coupling), ("tuned", tuned))
+    }
     report = {
         "scenario": str(path),
         "device": config.device.name,
         "operators": args.operators,
-        "initial_coupling": _coupling_dict(coupling),
-        "tuned_coupling": _coupling_dict(tuned),
-        "workspace": {"scale": workspace.scale, "offset": list(workspace.offset), "force_scale": workspace.force_scale},
+        "initial_coupling": device_file.coupling_table(coupling),
+        "tuned_coupling": device_file.coupling_table(tuned),
+        "workspace": device_file.workspace_table(workspace),
         "initial_transparency_error": result["initial"],
         "final_transparency_error": result["final"],
         "passivity_margin_n_s_per_m": result["margin"],
@@ -453,18 +264,8 @@ def cmd_tune_gains(args):
     if args.report:
         write_atomic(args.report, json.dumps(json_clean(report), indent=1))
     if args.out:
-        doc = {
-            "schema": 1,
-            "device": _device_table(config.device),
-            "module": {
-                f.name: float(np.asarray(getattr(config.device.module, f.name)))
-                for f in dataclasses.fields(config.device.module)
-            },
-            "hand": {k: float(np.asarray(getattr(config.hand, k))) for k in ("mass", "damping", "stiffness")},
-        }
-        doc["coupling"] = _coupling_dict(tuned)
-        doc["workspace"] = report["workspace"]
-        write_atomic(args.out, "# written by physplan haptics tune-gains\n" + tomli_w.dumps(doc))
+        tuned_config = dataclasses.replace(config, coupling=tuned, workspace=workspace)
+        device_file.dump(tuned_config, args.out, comment="written by physplan haptics tune-gains")
     print(
         f"{scn.name}: coupling tuned over {args.operators} randomized operators ({config.device.name}, "
         f"{config.device.haptic_rate:g} Hz)"
@@ -479,52 +280,6 @@ def cmd_tune_gains(args):
     if args.out:
         print(f"wrote {args.out} (physplan haptics teleop --device {args.out})")
     return EXIT_OK
-
-
-def _observer_min(tele, hands, gesture):
-    import jax
-    import jax.numpy as jnp
-
-    from haptics import coupling as coupling_lib
-
-    g = jnp.asarray(gesture, jnp.float32)
-
-    def one(hand):
-        *_, tr = coupling_lib.cosimulate(
-            tele.device, tele.renderer(), g, hand=hand, record=lambda out, info: out["energy"]
-        )
-        return jnp.min(tr)
-
-    return float(jnp.min(jax.jit(jax.vmap(one))(hands)))
-
-
-def _tracking_bandwidth(tele, c):
-    """-3 dB frequency (Hz) of a free target following the operator's gesture through coupling ``c``."""
-    import jax.numpy as jnp
-
-    from haptics import analysis
-    from haptics import coupling as coupling_lib
-
-    free = coupling_lib.SpringWorld(
-        stiffness=0.0, damping=0.0, anchor=jnp.asarray(tele.workspace.offset), dt=tele.environment.dt
-    )
-    f = np.logspace(np.log10(0.2), np.log10(20.0), 12)
-    loop = coupling_lib.Teleoperation(tele.device, free, tele.workspace, c, start=tele.start)
-    return analysis.bandwidth(f, analysis.closed_loop_response(loop, f, settle_s=1.0 / f[0])["tracking"])
-
-
-def _coupling_dict(c):
-    return {k: float(np.asarray(getattr(c, k))) for k in ("stiffness", "damping", "proxy_mass", "proxy_drag")}
-
-
-def _device_table(dev):
-    from planning.device_file import KINDS
-
-    table = {"kind": dev.name if dev.name in KINDS else "stick_2d", "haptic_rate": dev.haptic_rate, "delay": dev.delay}
-    if dev.name != "six_dof":
-        table["ratio"] = float(dev.ratio[0])
-        table["arm_mass"] = float(dev.arm_mass[0])
-    return table
 
 
 # -- parser ----------------------------------------------------------------------------------------

@@ -139,10 +139,29 @@ def test_tune_gains_writes_a_device_file_that_teleop_runs(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "transparency error" in text and "passivity margin" in text
     rep = json.loads(report.read_text())
-    assert rep["final_transparency_error"] <= rep["initial_transparency_error"]
+    # "final" is the best iterate, so it can never exceed "initial": only a strict gain shows adam moved the
+    # gains downhill. The run is seeded (2 operators, 4 iterations) and drops the error by about 25 % here
+    # (0.174 -> 0.131); 10 % is far above float32 noise yet leaves room for another platform's rounding.
+    assert rep["final_transparency_error"] < 0.9 * rep["initial_transparency_error"]
     assert rep["passivity_margin_n_s_per_m"] > 0 and rep["min_energy_j"] >= -1e-9
     config = device_file.load(tuned)
     assert float(config.coupling.stiffness) == pytest.approx(rep["tuned_coupling"]["stiffness"])
     assert config.workspace.force_scale == pytest.approx(rep["workspace"]["force_scale"])
     out = tmp_path / "run"
     assert cli.main(["haptics", "teleop", "--auto", "--device", str(tuned), "--out", str(out), "--duration", "2"]) == 0
+
+
+def test_a_device_file_written_reads_back_as_the_same_device(tmp_path):
+    from haptics import coupling as coupling_lib
+
+    original = device_file.from_dict(
+        {"device": {"kind": "stick_2d", "haptic_rate": 2000.0, "delay": 2}, "hand": {"mass": 0.4}}
+    )
+    tuned = coupling_lib.VirtualCoupling(stiffness=321.5, damping=0.125, proxy_mass=0.75, proxy_drag=12.0)
+    workspace = coupling_lib.Workspace(scale=400.0, offset=(-1.5, 2.25), force_scale=2e-3)
+    config = device_file.DeviceConfig(original.device, original.hand, tuned, workspace)
+    path = device_file.dump(config, tmp_path / "d.toml", comment="a test")
+    assert path.read_text().startswith("# a test\n")
+    back = device_file.load(path)
+    assert device_file.to_dict(back) == device_file.to_dict(config)
+    assert back.device.describe() == config.device.describe() and back.device.substeps == config.device.substeps
