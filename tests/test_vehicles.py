@@ -339,7 +339,7 @@ def test_tracked_vehicle_rides_on_its_belts():
         assert np.min(bottoms[:, body]) > 0.2
         assert np.min(bottoms[:, wheels]) > 0.01
 
-    x, v = integrate._to_kernel(late.position), integrate._to_kernel(late.velocity)  # (dim, n, frames)
+    x, v = integrate.to_kernel(late.position), integrate.to_kernel(late.velocity)  # (dim, n, frames)
     # the ground carries the whole weight, through the track balls (its only contact masses)
     on_balls, normal, _ = (np.asarray(a) for a in hook.totals(x, v))  # (dim, n_balls, frames), (n_balls, frames)
     assert np.mean(on_balls[2].sum(axis=0)) == pytest.approx(veh.total_mass * G, rel=0.02)  # measured 0.5 % under
