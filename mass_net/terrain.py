@@ -213,17 +213,14 @@ class Terrain:
       radius: ball radius (m), the same for every ball.
       law: the :class:`GroundLaw`.
       surface: the :class:`Surface` the balls were made from.
-      anchored: ``False``: frozen (SOL) balls; ``True``: each ball is tied to
-        a fixed anchor at its centre by a stiff link (an almost rigid agglomerate).
-      anchor_stiffness: N/m of those links (when anchored).
+
+    The balls are frozen (SOL): static, as the contacts treat them.
     """
 
     centers: np.ndarray
     radius: float
     law: GroundLaw
     surface: Surface
-    anchored: bool = False
-    anchor_stiffness: float = 0.0
 
     @property
     def n_balls(self) -> int:
@@ -1054,14 +1051,12 @@ def _hex_lattice(x0, y0, x1, y1, spacing):
     return np.stack([x[keep], y[keep]], axis=1), np.stack([col[keep], row[keep]], axis=1)
 
 
-def _check_terrain_options(law, anchored, anchor_stiffness):
+def _check_law(law):
     if not isinstance(law, GroundLaw):
         raise ValueError(f"law must be a GroundLaw, got {type(law).__name__}")
-    if anchored and not (anchor_stiffness > 0 and math.isfinite(anchor_stiffness)):
-        raise ValueError(f"anchor_stiffness must be positive and finite when anchored, got {anchor_stiffness!r}")
 
 
-def _make_terrain(centers, radius, law, surface, anchored, anchor_stiffness):
+def _make_terrain(centers, radius, law, surface):
     if centers.shape[0] == 0:
         raise ValueError(f"no ball fits on the surface (bounds {surface.bounds}) at radius {radius:.4g} m")
     return Terrain(
@@ -1069,8 +1064,6 @@ def _make_terrain(centers, radius, law, surface, anchored, anchor_stiffness):
         radius=float(radius),
         law=law,
         surface=surface,
-        anchored=bool(anchored),
-        anchor_stiffness=float(anchor_stiffness),
     )
 
 
@@ -1084,8 +1077,6 @@ def place_on_heightfield(
     wheel_radius=0.17,
     spacing=None,
     law=GroundLaw(),
-    anchored=False,
-    anchor_stiffness=1e6,
     memory_budget=None,
 ) -> Terrain:
     """Balls placed directly under a heightfield, their tops on the surface.
@@ -1104,11 +1095,12 @@ def place_on_heightfield(
       spacing: lattice spacing (m), default ``radius``.
       memory_budget: see :mod:`mass_net.memory`: the balls (:func:`lattice_bytes`)
         and the radius' spectrum are refused before they are allocated.
-      Others: stored on the :class:`Terrain`.
+      law: the :class:`GroundLaw`, stored on the :class:`Terrain`.
+      wheel_radius: (m) bounds the default radius.
     """
     if surface.heights is None:
         raise ValueError("place_on_heightfield needs a heightfield Surface; use ball_mesh for a mesh")
-    _check_terrain_options(law, anchored, anchor_stiffness)
+    _check_law(law)
     radius, spacing = _check_radius(radius, spacing, surface, wheel_radius, memory_budget)
     x0, y0, x1, y1 = surface.bounds
     box = (x0 + radius, y0 + radius, x1 - radius, y1 - radius)
@@ -1118,7 +1110,7 @@ def place_on_heightfield(
     xy, _ = _hex_lattice(*box, spacing)
     p = np.concatenate([xy, surface.height(xy[:, 0], xy[:, 1])[:, None]], axis=1)
     centers = p - radius * surface.normal(xy[:, 0], xy[:, 1])
-    return _make_terrain(centers, radius, law, surface, anchored, anchor_stiffness)
+    return _make_terrain(centers, radius, law, surface)
 
 
 # -- dynamic ball meshing ---------------------------------------------------------
@@ -1229,8 +1221,6 @@ def ball_mesh(
     wheel_radius=0.17,
     spacing=None,
     law=GroundLaw(),
-    anchored=False,
-    anchor_stiffness=1e6,
     seed=0,
     steps=300,
     jitter=0.01,
@@ -1278,7 +1268,7 @@ def ball_mesh(
        less if its stability check asks for it).
     4. Balls that end without the net under them, or not resting on it
        (``|D - r| > r / 4``: fell off the outline), are dropped. The rest are
-       frozen (SOL, ``anchored=False``) or tied to anchors (``anchored=True``).
+       frozen (SOL).
 
     Args:
       radius: ball radius (m); default :func:`choose_ball_radius`.
@@ -1289,11 +1279,12 @@ def ball_mesh(
       jitter: lattice jitter as a fraction of the spacing.
       memory_budget: see :mod:`mass_net.memory`: the balls' host geometry and
         their settling program's arrays are refused before they are allocated.
-      Others: stored on the :class:`Terrain`.
+      law: the :class:`GroundLaw`, stored on the :class:`Terrain`.
+      wheel_radius: (m) bounds the default radius.
     """
     from mass_net import integrate, network, stability
 
-    _check_terrain_options(law, anchored, anchor_stiffness)
+    _check_law(law)
     radius, spacing = _check_radius(radius, spacing, surface, wheel_radius, memory_budget)
     refresh, nearest = 25, 8
     steps = int(steps)
@@ -1391,4 +1382,4 @@ def ball_mesh(
     distance = _distances(net_surface, centers)
     under = _vertical_hits(net_surface, centers[:, :2])[1] >= 0
     settled = under & (np.abs(distance - radius) <= 0.25 * radius)
-    return _make_terrain(centers[settled], radius, law, surface, anchored, anchor_stiffness)
+    return _make_terrain(centers[settled], radius, law, surface)

@@ -274,7 +274,6 @@ def test_direct_placement_reproduces_hills(direct, hills):
 
 def test_ball_mesh_reproduces_hills(dynamic, hills):
     assert dynamic.radius == pytest.approx(WHEEL)
-    assert not dynamic.anchored
     worst_distance, worst_envelope = _deviations(dynamic, hills)
     print(f"ball_mesh (hills): worst |D - r| = {worst_distance:.4f} r, worst envelope gap = {worst_envelope:.4f} r")
     assert worst_distance < TOLERANCE
@@ -332,11 +331,11 @@ def test_ball_mesh_is_deterministic_and_drops_balls_over_holes():
     holed = terrain.Surface(patch.vertices, patch.faces[np.hypot(centroid[:, 0], centroid[:, 1]) > 0.3])
     law = terrain.GroundLaw(friction=0.5)
     a = terrain.ball_mesh(holed, radius=0.08, seed=3)
-    b = terrain.ball_mesh(holed, radius=0.08, seed=3, anchored=True, anchor_stiffness=2e6, law=law)
+    b = terrain.ball_mesh(holed, radius=0.08, seed=3, law=law)
     c = terrain.ball_mesh(holed, radius=0.08, seed=4)
     np.testing.assert_array_equal(a.centers, b.centers)
     assert not np.array_equal(a.centers[: min(a.n_balls, c.n_balls)], c.centers[: min(a.n_balls, c.n_balls)])
-    assert b.anchored and b.anchor_stiffness == 2e6 and b.law is law and b.surface is holed
+    assert b.law is law and b.surface is holed
     # no ball over the hole (its centre at least ~ r inside the hole's rim has no triangle under it)
     assert np.hypot(a.centers[:, 0], a.centers[:, 1]).min() > 0.3 - 0.08
     # float64 settles to the same balls: the rest positions do not depend on rounding (float32 eps ~ 1e-7 m)
