@@ -196,7 +196,9 @@ def test_distance_to_surface_is_exact(hills):
     ac = hills.vertices[hills.faces[:, 2]] - a
     brute = []
     for p in points:  # every triangle
-        v, w = terrain._closest_weights(tuple(np.broadcast_to(p, a.shape).T), tuple(a.T), tuple(ab.T), tuple(ac.T), np)
+        v, w = terrain.geometry.closest_point_weights(
+            tuple(np.broadcast_to(p, a.shape).T), tuple(a.T), tuple(ab.T), tuple(ac.T), np
+        )
         brute.append(np.sqrt((((a + v[:, None] * ab + w[:, None] * ac) - p) ** 2).sum(axis=1).min()))
     np.testing.assert_allclose(terrain.distance_to_surface(hills, points), brute, rtol=0, atol=1e-12)
     # above an inclined plane z = 0.3 x the distance is (z - 0.3 x) cos(atan 0.3)
