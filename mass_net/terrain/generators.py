@@ -19,6 +19,11 @@ from mass_net.terrain.sources import from_heightfield, heightfield_bytes
 
 __all__ = ["hills", "plane", "rocks"]
 
+# float64 exp(t) is exactly 0.0 below t = -745.13 (exp(-744.44) is the smallest subnormal): a Gaussian
+# exp(-d^2 / (2 s^2)) vanishes exactly beyond d = sqrt(2 * 745.13) s = 38.6 s; 39.0 s (t < -760) leaves a margin
+# for the rounding of t.
+_EXP_ZERO_REACH = math.sqrt(2.0 * 760.0)
+
 
 def _grid_shape(size, spacing, what):
     """``(size, spacing, cols, rows)`` of a generated patch, validated, without allocating."""
@@ -68,6 +73,12 @@ def plane(size=(20.0, 12.0), *, spacing=0.5, height=0.0, origin=None, memory_bud
     return from_heightfield(np.full((y.size, x.size), float(height)), spacing, origin, memory_budget=memory_budget)
 
 
+def _window(axis, centre, reach) -> slice:
+    """The samples of an increasing ``axis`` (m) within ``[centre - reach, centre + reach)`` (m), as a slice."""
+    start, stop = np.searchsorted(axis, (centre - reach, centre + reach))
+    return slice(int(start), int(stop))
+
+
 def _gaussian_bumps(x, y, size, origin, n_bumps, rng):
     """Sum of ``n_bumps`` Gaussians ``a_i exp(-|p - c_i|^2 / (2 s_i^2))`` with random signs, unnormalised."""
     typical = math.sqrt(size[0] * size[1] / n_bumps)
@@ -77,7 +88,10 @@ def _gaussian_bumps(x, y, size, origin, n_bumps, rng):
     amplitude = rng.uniform(-1.0, 1.0, n_bumps)
     z = np.zeros((y.size, x.size))
     for a, s, px, py in zip(amplitude, sigma, cx, cy):
-        z += a * np.exp(-((x[None, :] - px) ** 2 + (y[:, None] - py) ** 2) / (2.0 * s * s))
+        # Beyond _EXP_ZERO_REACH s a bump is exactly 0.0 (exp underflows) and adding it changes no bit of z:
+        # each bump is summed over its window only, O(window) rather than O(grid), the same floats in the same order.
+        rows, cols = _window(y, py, _EXP_ZERO_REACH * s), _window(x, px, _EXP_ZERO_REACH * s)
+        z[rows, cols] += a * np.exp(-((x[None, cols] - px) ** 2 + (y[rows, None] - py) ** 2) / (2.0 * s * s))
     return z
 
 
@@ -173,8 +187,11 @@ def rocks(
     cap_height = rng.uniform(0.3, 0.6, n_rocks) * radius
     caps = np.zeros_like(base)
     for px, py, rho, h in zip(cx, cy, radius, cap_height):
-        d2 = ((x[None, :] - px) ** 2 + (y[:, None] - py) ** 2) / (rho * rho)
-        caps = np.maximum(caps, h * np.clip(1.0 - d2, 0.0, None) ** 2)
+        # a cap is exactly 0.0 outside its disk, where max(caps, 0.0) leaves caps as they are: evaluate it over its
+        # box only (one spacing wider, clear of rounding), O(rock) rather than O(grid) per rock, bit for bit the same
+        rows, cols = _window(y, py, rho + spacing), _window(x, px, rho + spacing)
+        d2 = ((x[None, cols] - px) ** 2 + (y[rows, None] - py) ** 2) / (rho * rho)
+        caps[rows, cols] = np.maximum(caps[rows, cols], h * np.clip(1.0 - d2, 0.0, None) ** 2)
     surface = from_heightfield(base + caps, spacing, origin, memory_budget=memory_budget)
     table = np.stack([cx, cy, radius, cap_height], axis=1) if n_rocks else np.zeros((0, 4))
     return dataclasses.replace(surface, rocks=table)
