@@ -38,14 +38,11 @@ def _grid_shape(size, spacing, what):
     return size, spacing, cols, rows
 
 
-def _require_grid(budget, size, spacing, what, *, per_sample=0, extra=0):
-    """Refuse a generated patch whose grids would not fit.
-
-    ``per_sample``: bytes per sample beyond a plain heightfield's; ``extra``: bytes besides.
-    """
+def _require_grid(budget, size, spacing, what, *, extra=0):
+    """Refuse a generated patch whose grids would not fit; ``extra``: bytes besides the heightfield's."""
     size, spacing, cols, rows = _grid_shape(size, spacing, what)
     memory.as_budget(budget).require(
-        heightfield_bytes(rows, cols) + per_sample * rows * cols + extra,
+        heightfield_bytes(rows, cols) + extra,
         f"{what}: a heightfield of {rows:,} x {cols:,} samples ({size[0]:g} x {size[1]:g} m at spacing {spacing:g} m)",
         "use a smaller size or a larger spacing",
     )
