@@ -196,7 +196,9 @@ def test_distance_to_surface_is_exact(hills):
     ac = hills.vertices[hills.faces[:, 2]] - a
     brute = []
     for p in points:  # every triangle
-        v, w = terrain._closest_weights(tuple(np.broadcast_to(p, a.shape).T), tuple(a.T), tuple(ab.T), tuple(ac.T), np)
+        v, w = terrain.geometry.closest_point_weights(
+            tuple(np.broadcast_to(p, a.shape).T), tuple(a.T), tuple(ab.T), tuple(ac.T), np
+        )
         brute.append(np.sqrt((((a + v[:, None] * ab + w[:, None] * ac) - p) ** 2).sum(axis=1).min()))
     np.testing.assert_allclose(terrain.distance_to_surface(hills, points), brute, rtol=0, atol=1e-12)
     # above an inclined plane z = 0.3 x the distance is (z - 0.3 x) cos(atan 0.3)
@@ -274,7 +276,6 @@ def test_direct_placement_reproduces_hills(direct, hills):
 
 def test_ball_mesh_reproduces_hills(dynamic, hills):
     assert dynamic.radius == pytest.approx(WHEEL)
-    assert not dynamic.anchored
     worst_distance, worst_envelope = _deviations(dynamic, hills)
     print(f"ball_mesh (hills): worst |D - r| = {worst_distance:.4f} r, worst envelope gap = {worst_envelope:.4f} r")
     assert worst_distance < TOLERANCE
@@ -332,11 +333,11 @@ def test_ball_mesh_is_deterministic_and_drops_balls_over_holes():
     holed = terrain.Surface(patch.vertices, patch.faces[np.hypot(centroid[:, 0], centroid[:, 1]) > 0.3])
     law = terrain.GroundLaw(friction=0.5)
     a = terrain.ball_mesh(holed, radius=0.08, seed=3)
-    b = terrain.ball_mesh(holed, radius=0.08, seed=3, anchored=True, anchor_stiffness=2e6, law=law)
+    b = terrain.ball_mesh(holed, radius=0.08, seed=3, law=law)
     c = terrain.ball_mesh(holed, radius=0.08, seed=4)
     np.testing.assert_array_equal(a.centers, b.centers)
     assert not np.array_equal(a.centers[: min(a.n_balls, c.n_balls)], c.centers[: min(a.n_balls, c.n_balls)])
-    assert b.anchored and b.anchor_stiffness == 2e6 and b.law is law and b.surface is holed
+    assert b.law is law and b.surface is holed
     # no ball over the hole (its centre at least ~ r inside the hole's rim has no triangle under it)
     assert np.hypot(a.centers[:, 0], a.centers[:, 1]).min() > 0.3 - 0.08
     # float64 settles to the same balls: the rest positions do not depend on rounding (float32 eps ~ 1e-7 m)
