@@ -18,13 +18,13 @@ figure.
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 from matplotlib import cm, colors
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+
+from planning.obstacles import polyline_distance_np
 
 __all__ = ["channel", "circles", "drawable", "extent", "obstacles", "placements", "subgoals", "terrain"]
 
@@ -43,18 +43,6 @@ def drawable(a):
     a = np.array(a, np.float64)
     a[~np.isfinite(a) | (np.abs(a) > _FAR)] = np.nan
     return a
-
-
-def _polyline_distance_grid(xs, ys, polyline):
-    """Distance (m) of every grid point ``(len(ys), len(xs))`` to a polyline, one segment at a time."""
-    gx, gy = np.meshgrid(xs, ys)
-    best = np.full(gx.shape, np.inf)
-    poly = np.asarray(polyline, np.float64)
-    for (ax, ay), (bx, by) in itertools.pairwise(poly):
-        ux, uy = bx - ax, by - ay
-        t = np.clip(((gx - ax) * ux + (gy - ay) * uy) / (ux * ux + uy * uy), 0.0, 1.0)
-        np.minimum(best, np.hypot(gx - ax - t * ux, gy - ay - t * uy), out=best)
-    return best
 
 
 def _grid_axes(box, n=_GRID):
@@ -155,7 +143,7 @@ def channel(ax, world, box, alpha):
     ch = world.scenario.channel
     hw, sd = float(ch.half_width), float(world.obstacles.safety_distance)
     xs, ys = _grid_axes(box)
-    d = _polyline_distance_grid(xs, ys, ch.centerline)
+    d = polyline_distance_np(np.stack(np.meshgrid(xs, ys), axis=-1), ch.centerline)
     inner = max(hw - sd, 0.0)
     if inner > 0:
         ax.contourf(xs, ys, d, levels=[-1.0, inner], colors=[_BAND], alpha=alpha, zorder=1)

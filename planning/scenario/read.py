@@ -9,12 +9,11 @@ raises one :class:`~planning.scenario.checks.ScenarioError`.
 
 from __future__ import annotations
 
-import itertools
-import math
 import os
 from pathlib import Path
 
 from planning import uncertainty as uncertainty_lib
+from planning.obstacles import polyline_distance_np
 from planning.scenario.checks import (
     INVALID,
     Problem,
@@ -76,22 +75,11 @@ def _read_params(problems, kind, extra):
     return params
 
 
-def _distance_to_polyline(point, line):
-    """Distance (m) from ``point`` to the polyline through ``line``."""
-    px, py = point
-    best = math.inf
-    for (ax, ay), (bx, by) in itertools.pairwise(line):
-        dx, dy = bx - ax, by - ay
-        t = min(max(((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy), 0.0), 1.0)
-        best = min(best, math.hypot(px - ax - t * dx, py - ay - t * dy))
-    return best
-
-
 def _check_in_channel(problems, key, point, channel):
     """Record a problem under ``key`` when ``point`` ``(x, y)`` (m) lies outside the checked ``channel`` table."""
     if point is INVALID or not all_valid(channel):
         return
-    distance = _distance_to_polyline(point, channel["centerline"])
+    distance = float(polyline_distance_np(point, channel["centerline"]))
     half_width = channel["half_width"]
     if distance > half_width:
         problems.add(
