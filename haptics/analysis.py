@@ -27,7 +27,7 @@
   make the felt force closest to the world's over a batch of randomized
   operators, parametrised inside a passivity margin.
 
-Plots (:func:`bode_plot`, :func:`z_width_plot`) need matplotlib.
+Plots (:func:`bode_plot`, :func:`z_width_plot`) need matplotlib; they never choose its backend.
 """
 
 from __future__ import annotations
@@ -439,13 +439,20 @@ def tune_gains(teleop, hands, gesture, *, iters=40, learning_rate=0.2, margin=0.
 
 
 def bode_plot(frequencies, responses, path=None, *, labels=None, title="force response"):
-    """Magnitude (dB) and phase (deg) of one or more complex responses against frequency (Hz)."""
-    import matplotlib
+    """Magnitude (dB) and phase (deg) of one or more complex responses against frequency (Hz).
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    Args:
+      frequencies: ``(n,)`` (Hz), or a list of such arrays, one per response.
+      responses: ``(n,)`` complex, or a list of them.
+      path: image file to write (format from its suffix; none: PNG), or ``None`` to return a pyplot figure
+        for the caller to show (see :func:`_figure`).
+      labels: one legend label per response, or ``None``.
 
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(6.4, 5.2))
+    Returns:
+      the :class:`matplotlib.figure.Figure`; its ``axes`` are ``[magnitude, phase]``.
+    """
+    fig = _figure(path, figsize=(6.4, 5.2))
+    ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     if isinstance(responses, np.ndarray) and responses.ndim == 1:
         responses = [responses]
     labels = labels or [None] * len(responses)
@@ -470,13 +477,20 @@ def bode_plot(frequencies, responses, path=None, *, labels=None, title="force re
 
 
 def z_width_plot(stiffness, damping, passive, path=None, *, device=None):
-    """The Z-width map: passive pairs shaded, the analytic bound ``b/r^2 = K (T/2 + t_d) + |B|`` drawn."""
-    import matplotlib
+    """The Z-width map: passive pairs shaded, the analytic bound ``b/r^2 = K (T/2 + t_d) + |B|`` drawn.
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    Args:
+      stiffness: ``(n_k,)`` wall stiffnesses (N/m), the rows of ``passive``.
+      damping: ``(n_b,)`` wall dampings (N*s/m), its columns.
+      passive: ``(n_k, n_b)`` bool, as :func:`z_width` returns.
+      path: image file to write, or ``None`` to return a pyplot figure for the caller to show (see :func:`_figure`).
+      device: the :class:`~haptics.device.Device` whose analytic bound to draw, or ``None``.
 
-    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    Returns:
+      the :class:`matplotlib.figure.Figure`.
+    """
+    fig = _figure(path, figsize=(6.0, 4.4))
+    ax = fig.subplots()
     k = np.asarray(stiffness)
     b = np.asarray(damping)
     ax.pcolormesh(b, k, np.asarray(passive, float), cmap="Greens", vmin=0, vmax=1.4, shading="nearest")
@@ -492,6 +506,26 @@ def z_width_plot(stiffness, damping, passive, path=None, *, device=None):
     fig.tight_layout()
     if path is not None:
         _save(fig, path)
+    return fig
+
+
+def _figure(path, **kwargs):
+    """An empty figure for a plot that goes to the image file ``path``, or, when ``path`` is ``None``, to the screen.
+
+    A library never chooses matplotlib's backend: switching it (``matplotlib.use``) in a Jupyter kernel
+    silences every later ``plt.show()``. A figure for a file is a bare :class:`~matplotlib.figure.Figure`
+    on an Agg canvas, which needs no display and stays out of pyplot's list of open figures; one to show
+    is pyplot's, drawn by whatever backend the caller has (inline in a notebook).
+    """
+    if path is None:
+        import matplotlib.pyplot as plt
+
+        return plt.figure(**kwargs)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
     return fig
 
 

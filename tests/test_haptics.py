@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -13,7 +16,8 @@ import pytest
 from haptics import analysis, coupling, device, operator
 from tests.helpers import assert_trees_close
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
 FREE = operator.Hand(0.0, 0.0, 0.0)
 IDEAL = device.ModuleParams(coulomb_friction=0.0, resolution=0.0)  # the viscous module alone
 
@@ -310,3 +314,43 @@ def test_a_free_target_follows_the_gesture_like_its_proxy_closed_form():
     np.testing.assert_allclose(np.abs(r["tracking"]), np.abs(closed), rtol=1e-2)
     np.testing.assert_allclose(np.angle(r["tracking"]), np.angle(closed), atol=np.radians(1.0))
     assert r["ideal_impedance"] is not None and np.allclose(r["ideal_impedance"], 0.0)
+
+
+# -- plots ----------------------------------------------------------------------------------------
+
+# A user's backend ("template": matplotlib's do-nothing one, no display needed) must survive the plots; a
+# plot for a file stays out of pyplot's open figures, one without a path is pyplot's, for plt.show().
+PLOTS_KEEP_THE_BACKEND = """
+import sys
+import matplotlib
+
+matplotlib.use("template")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from haptics import analysis, device
+
+out = sys.argv[1]
+dev = device.stick_1d()
+f = np.logspace(0, 4, 50)
+k, b = np.linspace(0.0, 4000.0, 3), np.linspace(0.0, 2.0, 2)
+passive = np.array([[True, True], [True, False], [False, False]])
+analysis.bode_plot(f, analysis.force_response(dev, f), out + "/bode.png")
+analysis.z_width_plot(k, b, passive, out + "/z_width.png", device=dev)
+assert matplotlib.get_backend() == "template", matplotlib.get_backend()
+assert plt.get_fignums() == [], plt.get_fignums()
+shown = [analysis.bode_plot(f, analysis.force_response(dev, f)), analysis.z_width_plot(k, b, passive)]
+assert plt.get_fignums() == [fig.number for fig in shown], plt.get_fignums()
+assert matplotlib.get_backend() == "template", matplotlib.get_backend()
+"""
+
+
+def test_plots_draw_files_and_figures_without_choosing_the_backend(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
+    run = subprocess.run(
+        [sys.executable, "-c", PLOTS_KEEP_THE_BACKEND, str(tmp_path)], env=env, capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    for name in ("bode.png", "z_width.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
