@@ -1,146 +1,221 @@
-"""The research notebooks: committed without outputs, and every code cell runs at reduced sizes.
+"""The research notebooks: committed without outputs, and run by a real Jupyter kernel at reduced sizes.
 
-Each notebook's code cells are executed in order in one namespace, with
-``PHYSPLAN_NOTEBOOK_SMALL=1`` (the notebooks shrink their grids, samples and
-simulated times), ``MPLBACKEND=Agg`` and the working folder ``notebooks/``, as
-Jupyter would run them; IPython magics and shell lines (``%``, ``!``) are
-skipped. Then the namespace is checked for the experiment's results.
+Each notebook is executed with nbclient in a fresh ``python3`` kernel (this
+environment's python; jupyter_client puts ``sys.executable`` in the kernel
+spec's ``python``), started in ``notebooks/`` with this checkout first on
+``PYTHONPATH`` and ``PHYSPLAN_NOTEBOOK_SMALL=1`` (a ``SMALL`` flag at the top of
+each notebook shrinks grids, samples and simulated times). The kernel gets
+neither the suite's ``XLA_FLAGS`` nor a matplotlib backend: the notebook
+chooses its JAX devices and Jupyter its inline backend, as for a user.
+
+The checks read what each notebook's last cell saves (JSON, in the folder
+``PHYSPLAN_NOTEBOOK_RESULTS``), and count the figures: a cell the test puts
+before the notebook's own counts every figure pyplot makes, one after it
+reports the count, and each of them must be among the executed notebook's
+``image/png`` outputs (a library that switched the backend, as
+``matplotlib.use("Agg")`` did, would leave them all undrawn).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import sys
 from pathlib import Path
 
+import nbclient  # the [notebooks] extra, which [test] pulls in
+import nbformat
 import numpy as np
 import pytest
 
-NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = ROOT / "notebooks"
 NAMES = ("01_corridor.ipynb", "02_hills_rover.ipynb", "03_target_tuning.ipynb", "04_haptics.ipynb")
+CELL_TIMEOUT_S = 600  # s, for one cell: generous, the test machine may be shared
+
+# Counts the figures pyplot makes: plt.subplots, plt.subplot_mosaic and the libraries' plots all go through
+# plt.figure. Imports no JAX, so the notebook's first cell still runs before JAX starts.
+COUNT_FIGURES = """\
+import matplotlib.pyplot as _plt
+
+_physplan_figures = []
+_physplan_plt_figure = _plt.figure
 
 
-def code_cells(name):
-    """``(index, cell, source)`` of each code cell of a notebook."""
-    nb = json.loads((NOTEBOOKS / name).read_text(encoding="utf-8"))
-    assert nb["nbformat"] == 4
-    out = []
-    for i, c in enumerate(nb["cells"]):
-        if c["cell_type"] == "code":
-            src = c["source"] if isinstance(c["source"], str) else "".join(c["source"])
-            out.append((i, c, src))
-    return out
+def _physplan_counting_figure(*args, **kwargs):
+    fig = _physplan_plt_figure(*args, **kwargs)
+    if all(fig is not seen for seen in _physplan_figures):
+        _physplan_figures.append(fig)
+    return fig
 
 
-def run_notebook(name, monkeypatch):
-    """Execute a notebook's code cells in one namespace, as a kernel started in ``notebooks/`` would."""
-    import matplotlib
+_plt.figure = _physplan_counting_figure
+"""
+REPORT = """\
+import json as _json
+import sys as _sys
 
-    monkeypatch.setenv("PHYSPLAN_NOTEBOOK_SMALL", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    monkeypatch.chdir(NOTEBOOKS)
-    matplotlib.use("Agg")  # pyplot may already be imported with another backend
-    import matplotlib.pyplot as plt
+import planning as _planning
 
-    ns = {"__name__": "__main__"}
-    try:
-        for i, _, src in code_cells(name):
-            lines = [line for line in src.splitlines() if not line.lstrip().startswith(("%", "!"))]
-            exec(compile("\n".join(lines), f"{name}[{i}]", "exec"), ns)
-    finally:
-        plt.close("all")
-    return ns
+print(_json.dumps({"figures": len(_physplan_figures), "python": _sys.executable, "planning": _planning.__file__}))
+"""
+
+
+def run_notebook(name, tmp_path):
+    """Execute notebook ``name`` in a fresh kernel; ``(results it saved, executed cells, kernel report)``."""
+    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+    nb.cells = [nbformat.v4.new_code_cell(COUNT_FIGURES), *nb.cells, nbformat.v4.new_code_cell(REPORT)]
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MPLBACKEND")}
+    env["PHYSPLAN_NOTEBOOK_SMALL"] = "1"
+    env["PHYSPLAN_NOTEBOOK_RESULTS"] = str(tmp_path)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
+    client = nbclient.NotebookClient(
+        nb, timeout=CELL_TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
+    )
+    client.execute(env=env)
+    report = json.loads(nb.cells[-1].outputs[-1]["text"].strip().splitlines()[-1])
+    results = json.loads((tmp_path / name.replace(".ipynb", ".json")).read_text(encoding="utf-8"))
+    return results, nb.cells[1:-1], report
+
+
+def check_kernel_and_figures(cells, report):
+    """The kernel ran this python and this checkout, and every figure it made is an image among the outputs."""
+    assert Path(report["python"]).resolve() == Path(sys.executable).resolve()
+    assert Path(report["planning"]).resolve().is_relative_to(ROOT)
+    images = sum("image/png" in out.get("data", {}) for cell in cells for out in cell.get("outputs", []))
+    assert report["figures"] > 0
+    assert images == report["figures"], f"{report['figures']} figures drawn, {images} shown"
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_is_committed_without_outputs(name):
-    cells = code_cells(name)
+    nb = json.loads((NOTEBOOKS / name).read_text(encoding="utf-8"))
+    assert nb["nbformat"] == 4
+    cells = [(i, c) for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"]
     assert cells, f"{name} has no code cells"
-    for i, c, _ in cells:
+    for i, c in cells:
         assert c.get("outputs") == [], f"{name}: code cell {i} has outputs"
         assert c.get("execution_count") is None, f"{name}: code cell {i} has an execution count"
 
 
-@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
-def test_corridor_notebook_passes_with_the_scenario_placements_and_jams_on_the_subgoals(monkeypatch):
-    ns = run_notebook("01_corridor.ipynb", monkeypatch)
-    assert ns["SMALL"] is True
-    assert len(ns["grid_metrics"]) == ns["GRID"] ** 2
-    assert ns["success"].shape == (ns["GRID"], ns["GRID"])
-    prob = ns["prob"]  # the success-probability map over the same grid, from the [uncertainty] table
-    assert prob.shape == ns["success"].shape and np.all((prob >= 0) & (prob <= 1))
-    assert all(m["n_samples"] == ns["ENSEMBLE"] for m in ns["ens_metrics"])
-    assert ns["m_pass"]["success"], ns["m_pass"]["failure"]
-    assert ns["m_pass"]["time_to_goal"] < ns["s"].sim.duration
-    assert not ns["m_fail"]["success"]
-    assert ns["m_fail"]["failure"].startswith("stopped short")
-    assert ns["rec"].positions.shape[:2] == (2, len(ns["rec"].time))
+def test_every_committed_notebook_is_checked():
+    assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == sorted(NAMES)
 
 
-@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
-def test_hills_rover_notebook_compares_articulated_and_rigid_rovers(monkeypatch):
-    ns = run_notebook("02_hills_rover.ipynb", monkeypatch)
-    n = len(ns["chosen"])
-    assert n == ns["N_SHOW"]
+def test_corridor_notebook_passes_with_the_scenario_placements_and_jams_on_the_subgoals(tmp_path):
+    r, cells, report = run_notebook("01_corridor.ipynb", tmp_path)
+    check_kernel_and_figures(cells, report)
+    assert r["small"] is True
+    grid = r["grid"]
+    assert r["n_grid_metrics"] == grid**2
+    assert np.shape(r["success"]) == (grid, grid)
+    prob = np.asarray(r["prob"])  # the success-probability map over the same grid, from the [uncertainty] table
+    assert prob.shape == (grid, grid) and np.all((prob >= 0) & (prob <= 1))
+    assert all(n == r["ensemble"] for n in r["ensemble_samples"])
+    assert r["passing"]["success"], r["passing"]["failure"]
+    assert r["passing"]["time_to_goal"] < r["duration"]
+    assert not r["failing"]["success"]
+    assert r["failing"]["failure"].startswith("stopped short")
+    assert r["record_shape"][:2] == [2, r["n_records"]]
+
+
+def test_hills_rover_notebook_compares_articulated_and_rigid_rovers(tmp_path):
+    r, cells, report = run_notebook("02_hills_rover.ipynb", tmp_path)
+    check_kernel_and_figures(cells, report)
+    n = len(r["chosen"])
+    assert n == r["n_show"]
     for kind in ("rover6", "rigid6"):
-        fraction = ns["contact_fraction"][kind]
+        fraction = np.asarray(r["contact_fraction"][kind])
         assert fraction.shape == (n,)
         assert np.all((fraction >= 0.0) & (fraction <= 1.0)), fraction
-        assert np.all(np.isfinite(ns["max_tilt"][kind]))
-        contact = ns["contact"][kind]
-        assert contact.shape == (n, len(ns["records"][kind].time), 6)
+        assert np.all(np.isfinite(r["max_tilt"][kind]))
+        contact = np.asarray(r["contact"][kind], bool)
+        n_records = len(r["record_times"][kind])
+        assert contact.shape == (n, n_records, 6)
         assert contact.any(), f"{kind}: no wheel ever touches the terrain"
-    # the notebook's geometric contacts (overlap with a terrain ball) bound the metric's from above:
-    # the metric counts a wheel only while its normal force k delta - z w is positive, and a wheel
-    # rising out of an overlap bears none
-    own = ns["contact"]["rover6"].all(axis=2).mean(axis=1)
-    assert np.all(own >= ns["contact_fraction"]["rover6"] - 0.02)
-    np.testing.assert_allclose(own, ns["contact_fraction"]["rover6"], atol=0.2)
+        check_geometric_contact_bounds_the_metric(
+            contact, fraction, np.asarray(r["record_times"][kind]), r["contact_relaxation_time"]
+        )
 
 
-def test_target_tuning_notebook_compares_methods_from_a_failing_start(monkeypatch):
-    ns = run_notebook("03_target_tuning.ipynb", monkeypatch)
-    assert not ns["failing"]["success"]  # the targets on the subgoals jam the train
-    results = ns["results"]
-    assert set(results) == {"adam", "cem", "random"}
-    for r in results.values():
-        assert r.rollouts == 2 * ns["STARTS"] * len(r.history)  # objective rollouts + exact judgements
+def check_geometric_contact_bounds_the_metric(contact, fraction, times, relaxation_time):
+    """The notebook's geometric contacts against the metric's ``all_wheels_contact_fraction``, sample by sample.
+
+    ``contact``: ``(n_plans, n_samples, n_wheels)`` bool, each wheel's hub within reach of a terrain ball;
+    ``fraction``: ``(n_plans,)`` the metric's fraction of samples with every wheel's normal force
+    ``k delta - z w`` positive; ``times``: ``(n_samples,)`` (s); ``relaxation_time``: ``z / k`` (s).
+
+    The records are every sample, so the metric's fraction is a whole number of the recorded frames, and
+    every frame it counts has all wheels overlapping: the geometric count bounds it from below, exactly.
+    A frame the geometry counts and the metric does not has a wheel that overlaps (``delta > 0``) but
+    bears no force: it rises out at ``w >= k delta / z``, and at that speed its overlap closes within
+    ``z / k`` (4 ms on these hills), shorter than a sample, so it no longer overlaps at the next frame (or
+    the record ends there). Those frames bound the difference from above.
+    """
+    interval = np.diff(times)
+    np.testing.assert_allclose(interval, interval[0], rtol=1e-6)  # one frame per sample
+    assert relaxation_time < interval[0], (relaxation_time, interval[0])
+    n_frames = contact.shape[1]
+    metric_frames = fraction * n_frames
+    np.testing.assert_allclose(metric_frames, np.round(metric_frames), atol=1e-9)
+    metric_frames = np.round(metric_frames).astype(int)
+    all_down = contact.all(axis=2)  # (n_plans, n_frames)
+    one_leaves = np.ones_like(all_down)  # after the last frame nothing is known
+    one_leaves[:, :-1] = ~contact[:, 1:].all(axis=2)
+    geometric = all_down.sum(axis=1)
+    assert np.all(geometric >= metric_frames), (geometric, metric_frames)
+    assert np.all(geometric - metric_frames <= (all_down & one_leaves).sum(axis=1)), (
+        geometric,
+        metric_frames,
+        (all_down & one_leaves).sum(axis=1),
+    )
+
+
+def test_target_tuning_notebook_compares_methods_from_a_failing_start(tmp_path):
+    r, cells, report = run_notebook("03_target_tuning.ipynb", tmp_path)
+    check_kernel_and_figures(cells, report)
+    assert not r["failing"]["success"]  # the targets on the subgoals jam the train
+    methods = r["methods"]
+    assert set(methods) == {"adam", "cem", "random"}
+    for m in methods.values():
+        assert m["rollouts"] == 2 * r["starts"] * m["iterations"]  # objective rollouts + exact judgements
     # the tuned plan drawn is the one the exact laws judged again
-    assert ns["tuned"]["success"] == ns["best"].success
+    assert r["tuned_success"] == r["best_success"]
 
 
-@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
-def test_haptics_notebook_shows_bandwidth_z_width_and_a_passive_teleoperated_corridor(monkeypatch):
-    ns = run_notebook("04_haptics.ipynb", monkeypatch)
-    assert ns["SMALL"] is True
+def test_haptics_notebook_shows_bandwidth_z_width_and_a_passive_teleoperated_corridor(tmp_path):
+    r, cells, report = run_notebook("04_haptics.ipynb", tmp_path)
+    check_kernel_and_figures(cells, report)
+    assert r["small"] is True
     # force response: the paper's 700-800 Hz, and the sampled plant at 44.1 kHz matches the closed form
-    assert 700 <= ns["bw"] <= 800
-    assert np.all(ns["mag_err"] < 0.02), ns["mag_err"]
-    assert np.all(np.isfinite(ns["H_slow"])) and len(ns["H_slow"]) == len(ns["SLOW_F"])
+    assert 700 <= r["bandwidth"] <= 800
+    assert np.all(np.asarray(r["magnitude_error"]) < 0.02), r["magnitude_error"]
+    assert r["slow_response_finite"] and r["n_slow_response"] == len(r["slow_frequencies"])
     # Z-width: the null wall (K = B = 0) is passive, the stiffest one without virtual damping is not
-    passive = ns["passive"]
-    assert passive.shape == (ns["ZW_K"], ns["ZW_B"])
+    passive = np.asarray(r["passive"], bool)
+    assert passive.shape == tuple(r["z_width_grid"])
     assert passive[0, 0]
     assert not passive[-1, 0]
     # the energy observer: a wall inside the analytic bound never gives energy back, one outside does
-    assert ns["E_inside_min"] >= -1e-6
-    assert ns["E_outside_min"] < -1e-3
+    assert r["energy_inside_min"] >= -1e-6
+    assert r["energy_outside_min"] < -1e-3
     # the teleoperated run reaches the goal, the hand feels the target, and the coupling stays passive
-    result = ns["result"]
-    assert result.metrics["success"], result.metrics["failure"]
-    assert result.metrics["time_to_goal"] < ns["s"].sim.duration
-    assert np.abs(result.trace["felt_force"]).max() > 0.01
-    assert result.trace["energy"].min() >= -1e-6
-    assert ns["reached"] is not None
+    run = r["teleop"]
+    assert run["success"], run["failure"]
+    assert run["time_to_goal"] < r["duration"]
+    assert run["max_abs_felt_force"] > 0.01
+    assert run["min_energy"] >= -1e-6
+    assert r["reached"] is not None
     # aiming into the inner corner jams the train, and the hand then feels the saturated pull
-    jam = ns["jam"]
-    assert not jam.metrics["success"]
-    assert jam.metrics["failure"].startswith("stopped short")
-    assert ns["jam_contact_late"] > 0.9
-    np.testing.assert_allclose(ns["felt_jam"][ns["late"]].mean(), ns["saturated"], rtol=0.02)
-    for run in (jam, ns["bad"]):
-        assert run.trace["energy"].min() >= -1e-6
+    jam = r["jam"]
+    assert not jam["success"]
+    assert jam["failure"].startswith("stopped short")
+    assert r["jam_contact_late"] > 0.9
+    np.testing.assert_allclose(r["felt_jam_late_mean"], r["saturated"], rtol=0.02)
+    for run in (jam, r["bad"]):
+        assert run["min_energy"] >= -1e-6
     # tuning improves transparency and keeps the gains inside the passivity bound
-    tuned = ns["tuned"]
+    tuned = r["tuning"]
     assert tuned["final"] < tuned["initial"]
     assert tuned["margin"] > 0
-    assert len(tuned["history"]) == ns["TUNE_ITERS"]
+    assert tuned["iterations"] == r["tune_iters"]
