@@ -43,7 +43,7 @@ import numpy as np
 
 from haptics import device as device_lib
 from haptics.operator import Hand
-from mass_net._dataclass import pytree_dataclass, static_field
+from mass_net.pytree import pytree_dataclass, static_field
 
 __all__ = [
     "SpringWorld",

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net._dataclass import pytree_dataclass
+from mass_net.pytree import pytree_dataclass
 
 __all__ = [
     "Device",

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net._dataclass import pytree_dataclass
+from mass_net.pytree import pytree_dataclass
 
 __all__ = ["HAND_RANGES", "Gesture", "Hand", "minimum_jerk", "random_hands", "recorded"]
 

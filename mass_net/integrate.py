@@ -40,7 +40,7 @@ from jax import lax
 
 from mass_net import network as network_lib
 from mass_net import parallel, stability
-from mass_net._dataclass import pytree_dataclass
+from mass_net.pytree import pytree_dataclass
 
 __all__ = [
     "Hooks",
@@ -540,7 +540,7 @@ def rollout(
     concrete (outside ``jit``/``grad``); an unstable ``dt`` raises ``ValueError``.
     """
     steps, every = _check_steps(steps, every)
-    if check_stability and stability._concrete(params):
+    if check_stability and stability.is_concrete(params):
         integ.check(params)
     return _rollout_single(integ, state, params, external, steps, every, checkpoint)
 
@@ -581,7 +581,7 @@ def batch_rollout(
     steps, every = _check_steps(steps, every)
     if params_axis not in (None, 0) or external_axis not in (None, 0):
         raise ValueError("params_axis and external_axis must be None or 0")
-    if check_stability and stability._concrete(params):
+    if check_stability and stability.is_concrete(params):
         integ.check(params)
     if layout == "batch_inner":
         fn = _rollout_batch_inner

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mass_net import laws
-from mass_net._dataclass import pytree_dataclass
+from mass_net.pytree import pytree_dataclass
 
 __all__ = [
     "LAWS",

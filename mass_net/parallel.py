@@ -73,8 +73,16 @@ def use_host_cores(count: int | None = None) -> int:
 
 
 def _backends_started() -> bool:
+    """Whether JAX has started its backends (after which ``XLA_FLAGS`` no longer takes effect).
+
+    The one use of a JAX internal in physplan: no public API tells this without
+    starting the backends itself (``jax.devices()``, ``jax.extend.backend.backends()``
+    do; a public check is requested in jax-ml/jax#23320, open as of jax 0.10.2).
+    Should the internal move, the answer is "not started", so the flag is still
+    set and only a late call goes unreported.
+    """
     try:
-        from jax._src import xla_bridge  # no public API tells this
+        from jax._src import xla_bridge  # noqa: PLC2701 (see the docstring)
 
         return bool(xla_bridge.backends_are_initialized())
     except (ImportError, AttributeError):

@@ -22,7 +22,7 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["StabilityReport", "analyze", "check", "largest_stable_dt"]
+__all__ = ["StabilityReport", "analyze", "check", "is_concrete", "largest_stable_dt"]
 
 
 def largest_stable_dt(omega_sq, damping_rate):
@@ -89,7 +89,11 @@ def _worst_over_batch(value, reduce):
     return reduce(arr.reshape(-1, arr.shape[-1]), axis=0) if arr.ndim > 1 else arr
 
 
-def _concrete(tree) -> bool:
+def is_concrete(tree) -> bool:
+    """Whether every leaf of ``tree`` is a concrete value, not a tracer (outside ``jit``/``grad``).
+
+    The check needs numbers, so callers run it only when this holds.
+    """
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 

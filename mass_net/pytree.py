@@ -1,8 +1,9 @@
-"""The one pytree-dataclass decorator of the project.
+"""The one pytree-dataclass decorator of the project, public to every package.
 
-Every state and parameter container is a frozen dataclass registered as a JAX
-pytree. Fields are array data unless declared with :func:`static_field`; a
-static field is part of the compiled program, so changing it recompiles.
+Every state and parameter container (in ``mass_net``, ``haptics`` and
+``planning``) is a frozen dataclass registered as a JAX pytree. Fields are
+array data unless declared with :func:`static_field`; a static field is part
+of the compiled program, so changing it recompiles.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+
+__all__ = ["pytree_dataclass", "static_field"]
 
 
 def static_field(**kwargs):
