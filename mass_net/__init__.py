@@ -1,6 +1,6 @@
 """mass_net: CORDIS-ANIMA physical models (punctual masses and interaction links) in JAX."""
 
-from mass_net import contacts, integrate, laws, memory, network, parallel, pytree, stability, terrain, vehicles
+from mass_net import contacts, integrate, laws, memory, network, parallel, pytree, stability, terrain, vectors, vehicles
 from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet
 from mass_net.network import LAWS, Network, NetworkBuilder, Params, Topology
 from mass_net.stability import StabilityReport
@@ -26,6 +26,7 @@ __all__ = [
     "rollout",
     "stability",
     "terrain",
+    "vectors",
     "vehicles",
     "verlet",
 ]

@@ -22,14 +22,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mass_net import integrate, laws, memory
+from mass_net import integrate, laws, memory, vectors
 from mass_net import network as network_lib
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
 
-__all__ = ["NEAREST", "ContactGrid", "Relief", "TerrainContact", "terrain_contact"]
+__all__ = ["IN_RANGE", "NEAREST", "ContactGrid", "Relief", "TerrainContact", "terrain_contact"]
 
 _FAR = 1.0e6  # position of the padding ball (m): never within reach
-_IN_RANGE = "clip"  # gather mode for indices valid by construction (no out-of-range mask)
+#: ``mode`` of ``jnp.take`` for indices valid by construction: no out-of-range mask ("fill", the default,
+#: adds one that XLA CPU recomputed inside every consumer of the gathered rows). The contact hooks use it.
+IN_RANGE = "clip"
 # Peak host bytes per (cell, ball) candidate pair while a grid is built: its cell, ball and distance, their
 # concatenation, the floor pruning's temporaries and the sort (rover6 wheels on 1e4 to 4e5 terrain balls,
 # 114 pairs a ball: 112 measured with tracemalloc), with the table's share (4 bytes, capacity over mean count).
@@ -192,8 +194,8 @@ class ContactGrid:
         grid); ``overflow``: the cell's list was cut to the capacity.
         """
         cells, inside = self.cells(xy)
-        candidates = jnp.take(jnp.asarray(self.table), cells, axis=0, mode=_IN_RANGE)
-        overflow = jnp.take(jnp.asarray(self.overflow), cells, axis=0, mode=_IN_RANGE)
+        candidates = jnp.take(jnp.asarray(self.table), cells, axis=0, mode=IN_RANGE)
+        overflow = jnp.take(jnp.asarray(self.overflow), cells, axis=0, mode=IN_RANGE)
         return cells, candidates, overflow, inside
 
 
@@ -202,26 +204,6 @@ class ContactGrid:
 #: hills, 12 candidates a wheel, this CPU: 4 runs 2.5x faster than all 12 at batches 256 and 1024
 #: (0.88 M against 0.35 M rollout-steps/s) and 1.3x at batch 1; 6 is no faster than all 12.
 NEAREST = 4
-
-
-def _sum_candidates(a):
-    """Sum over the trailing candidate axis as slices.
-
-    rover6 on hills, this CPU: as fast as ``jnp.sum`` or faster (up to 1.1x)
-    at every batch size from 1 to 4096.
-    """
-    total = a[..., 0]
-    for k in range(1, a.shape[-1]):
-        total = total + a[..., k]
-    return total
-
-
-def _sum_leading(a):
-    """Sum over the leading axis as slices (XLA CPU's reduction over a leading axis is slow)."""
-    total = a[0]
-    for k in range(1, a.shape[0]):
-        total = total + a[k]
-    return total
 
 
 class Relief:
@@ -264,7 +246,7 @@ class Relief:
 
         def h(offset):
             if xp is jnp:
-                return jnp.take(flat, base + offset, mode=_IN_RANGE)
+                return jnp.take(flat, base + offset, mode=IN_RANGE)
             return flat[base + offset]
 
         low = h(0) * (1.0 - tj) + h(1) * tj
@@ -458,11 +440,11 @@ class TerrainContact:
         idx = self.masses
         # indices below are in range by construction; "fill" (jnp.take's default) would add an
         # out-of-range mask that XLA CPU recomputed inside every consumer of the gathered rows
-        xw = jnp.take(x, idx, axis=1, mode=_IN_RANGE)
-        vw = jnp.take(v, idx, axis=1, mode=_IN_RANGE)
+        xw = jnp.take(x, idx, axis=1, mode=IN_RANGE)
+        vw = jnp.take(v, idx, axis=1, mode=IN_RANGE)
         cells, inside = self.grid.cells(xw[:2])
         capacity = self.grid.capacity
-        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=_IN_RANGE)  # (W, *b, 5, C)
+        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 5, C)
         block, floor = rows[..., :4, :], rows[..., 4, 0]  # (W, *b, 4, C), (W, *b)
         if self.relief is not None:  # the ground under each contact ball moves by the relief there
             lift = self.relief.at(xw[0], xw[1])  # (W, *b)
@@ -480,13 +462,13 @@ class TerrainContact:
             flat = overlap.reshape(-1, capacity)  # rank 2: XLA CPU's TopK call, not a full sort
             deepest, order = (a.reshape(overlap.shape[:-1] + (k + 1,)) for a in lax.top_k(flat, k + 1))
             over = over | (deepest[..., k] > 0)  # one more than k touches
-            block = jnp.take_along_axis(block, order[..., None, :k], axis=-1, mode=_IN_RANGE)
+            block = jnp.take_along_axis(block, order[..., None, :k], axis=-1, mode=IN_RANGE)
         flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
             jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
         )
         if self.law == "rolling":
             a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
-            axle = jnp.take(x, b_idx, axis=1, mode=_IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=_IN_RANGE)
+            axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
         else:
             axle = jnp.zeros_like(xw)
         # The law runs in a branch of its own, skipped when no contact ball is over the grid
@@ -509,23 +491,18 @@ class TerrainContact:
         stiffness = self._per_rollout(self.stiffness, distance)
         friction = self._per_rollout(self.friction, distance)
         rolling = self._per_rollout(self.rolling_resistance, distance)
-        g, _, u = laws._buttress_magnitude(d_t, dv_t, stiffness, self.damping, distance, 1, self.smooth, self.smoothing)
-        vt, _, _ = laws._tangential(dv_t, u)
+        law = {
+            "stiffness": stiffness,
+            "damping": self.damping,
+            "distance": distance,
+            "slip_velocity": self.slip_velocity,
+            "smooth": self.smooth,
+            "smoothing": self.smoothing,
+        }
         if self.law == "rolling":
             axle = tuple(axle_arr[c][..., None] for c in range(3))
-            _, a = laws._direction(laws._sub(axle, laws._scale(laws._dot(axle, u), u)))
-            v_lat = laws._scale(laws._dot(vt, a), a)
-            v_lon = laws._sub(vt, v_lat)
-            s_lat, t_lat = laws._direction(v_lat)
-            s_lon, t_lon = laws._direction(v_lon)
-            lat = laws._scale(g * friction * laws._coulomb(s_lat, self.slip_velocity, self.smooth), t_lat)
-            lon = laws._scale(g * rolling * laws._coulomb(s_lon, self.slip_velocity, self.smooth), t_lon)
-            f = laws._add(lat, lon, laws._scale(-g, u))
-        else:
-            speed, t = laws._direction(vt)
-            slide = friction * g * laws._coulomb(speed, self.slip_velocity, self.smooth)
-            f = laws._add(laws._scale(-g, u), laws._scale(slide, t))
-        return f, g
+            return laws.rolling_terms(d_t, dv_t, axle, lateral_friction=friction, rolling_resistance=rolling, **law)
+        return laws.contact_terms(d_t, dv_t, friction_coefficient=friction, **law)
 
     @staticmethod
     def _no_law(operands):
@@ -536,7 +513,7 @@ class TerrainContact:
     def totals(self, x, v):
         """Per contact ball: ``(force (dim, n_contacts, *batch), total normal force (n_contacts, *batch), flags)``."""
         f, g, flags = self.pair_terms(x, v)
-        return jnp.stack([-_sum_candidates(fk) for fk in f]), _sum_candidates(g), flags
+        return jnp.stack([-vectors.sum_slices(fk, -1) for fk in f]), vectors.sum_slices(g, -1), flags
 
     def __call__(self, x, v, params_k, step):
         """The force hook: ``(force (dim, n, *batch), flags)``."""

@@ -14,81 +14,33 @@ Conventions (shared by every law, so that one law serves every layout):
   replaces each kink by a smooth function (softplus, sigmoid, tanh) of width
   ``smoothing`` so that gradients exist everywhere. Evaluation uses the exact
   laws, tuning the smooth ones.
+* :func:`buttress_magnitude`, :func:`contact_terms` and :func:`rolling_terms`
+  are the same laws on tuple-vectors (:mod:`mass_net.vectors`), returning the
+  normal magnitude too, for hooks that evaluate a law per candidate
+  (:mod:`mass_net.contacts`, ``planning.obstacles``).
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jax import lax
+
+from mass_net.vectors import add, direction, dot, join, perpendicular, scale, split, sub
 
 __all__ = [
     "attraction",
     "buttress",
+    "buttress_magnitude",
     "contact",
+    "contact_terms",
     "damper",
     "friction",
+    "planar_wheel",
     "rolling",
-    "safe_norm",
+    "rolling_terms",
     "spring",
     "spring_damper",
 ]
-
-
-def safe_norm(v, axis=0, keepdims=False):
-    """Euclidean norm along ``axis`` whose gradient is finite (zero) at ``v = 0``.
-
-    The double ``where`` keeps ``sqrt`` away from 0 in both the forward and the
-    backward pass.
-    """
-    sq = jnp.sum(v * v, axis=axis, keepdims=keepdims)
-    positive = sq > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
-
-
-# Vectors inside the laws are tuples of components: an ``(L, B)`` array per
-# axis. Dot products are then sums of products, and broadcasting a scalar over
-# the components never turns, in the backward pass, into a reduction over a
-# leading axis, which XLA CPU runs about 13x slower than the elementwise work
-# (measured on a (3, 120, 256) block).
-
-
-def _split(v):
-    return tuple(v[k] for k in range(v.shape[0]))
-
-
-def _join(components):
-    return jnp.stack(components)
-
-
-def _dot(a, b):
-    total = a[0] * b[0]
-    for ak, bk in zip(a[1:], b[1:]):
-        total = total + ak * bk
-    return total
-
-
-def _scale(s, a):
-    return tuple(s * ak for ak in a)
-
-
-def _sub(a, b):
-    return tuple(ak - bk for ak, bk in zip(a, b))
-
-
-def _add(*vectors):
-    return tuple(sum(parts[1:], parts[0]) for parts in zip(*vectors))
-
-
-def _direction(d):
-    """``(r, u)``: length and unit vector of the tuple-vector ``d`` (``u = 0`` at ``r = 0``).
-
-    One ``rsqrt`` of a guarded square length: finite values and gradients at 0.
-    """
-    sq = _dot(d, d)
-    positive = sq > 0
-    inv = jnp.where(positive, lax.rsqrt(jnp.where(positive, sq, 1.0)), 0.0)
-    return sq * inv, _scale(inv, d)
 
 
 def _relu(x, smooth, width):
@@ -120,8 +72,8 @@ def _coulomb(speed, slip_velocity, smooth):
 
 def _tangential(dv, u):
     """Tangential part of ``dv`` (perpendicular to ``u``), its length and direction."""
-    vt = _sub(dv, _scale(_dot(dv, u), u))
-    speed, t = _direction(vt)
+    vt = perpendicular(dv, u)
+    speed, t = direction(vt)
     return vt, speed, t
 
 
@@ -135,8 +87,8 @@ def spring(d, dv, *, stiffness, rest_length):
       rest_length: ``l0`` (m). With ``l0 = 0`` the law is linear in positions.
     """
     del dv
-    r, u = _direction(_split(d))
-    return _join(_scale(stiffness * (r - rest_length), u))
+    r, u = direction(split(d))
+    return join(scale(stiffness * (r - rest_length), u))
 
 
 def damper(d, dv, *, damping):
@@ -145,8 +97,8 @@ def damper(d, dv, *, damping):
     Args:
       damping: ``z`` (N*s/m).
     """
-    _, u = _direction(_split(d))
-    return _join(_scale(damping * _dot(_split(dv), u), u))
+    _, u = direction(split(d))
+    return join(scale(damping * dot(split(dv), u), u))
 
 
 def spring_damper(d, dv, *, stiffness, damping, rest_length):
@@ -155,15 +107,22 @@ def spring_damper(d, dv, *, stiffness, damping, rest_length):
     Pulls i toward j when stretched or separating. ``k`` (N/m), ``z`` (N*s/m),
     ``l0`` (m).
     """
-    r, u = _direction(_split(d))
-    w = _dot(_split(dv), u)
-    return _join(_scale(stiffness * (r - rest_length) + damping * w, u))
+    r, u = direction(split(d))
+    w = dot(split(dv), u)
+    return join(scale(stiffness * (r - rest_length) + damping * w, u))
 
 
-def _buttress_magnitude(d, dv, stiffness, damping, distance, exponent, smooth, smoothing):
-    """Repulsive magnitude ``g >= 0`` of the BUT law, with ``r`` and ``u`` (tuple-vectors in)."""
-    r, u = _direction(d)
-    w = _dot(dv, u)
+def buttress_magnitude(d, dv, stiffness, damping, distance, exponent=1, smooth=False, smoothing=1e-3):
+    """``(g, r, u)``: the BUT law's repulsive magnitude ``g >= 0`` (N), length ``r`` (m) and direction ``u``.
+
+    The law of :func:`buttress` on tuple-vectors (see :mod:`mass_net.vectors`),
+    for callers that need ``g`` itself (friction, reports): ``d``, ``dv`` are
+    tuple-vectors whose components have one shape (or broadcast); ``g``, ``r``
+    have that shape, ``u`` is a tuple-vector (zero at ``r = 0``). Arguments as
+    in :func:`buttress`.
+    """
+    r, u = direction(d)
+    w = dot(dv, u)
     overlap = distance - r
     penetration = _relu(overlap, smooth, smoothing)
     if exponent == 1:
@@ -201,8 +160,8 @@ def buttress(
       smoothing: width of the smooth kinks (m); the force one width outside
         contact is ``~ e^-1`` of the force one width inside.
     """
-    g, _, u = _buttress_magnitude(_split(d), _split(dv), stiffness, damping, distance, exponent, smooth, smoothing)
-    return _join(_scale(-g, u))
+    g, _, u = buttress_magnitude(split(d), split(dv), stiffness, damping, distance, exponent, smooth, smoothing)
+    return join(scale(-g, u))
 
 
 def friction(d, dv, normal_force, *, coefficient, slip_velocity, smooth=False):
@@ -218,9 +177,35 @@ def friction(d, dv, normal_force, *, coefficient, slip_velocity, smooth=False):
       coefficient: ``mu`` (-).
       slip_velocity: ``v_eps`` (m/s).
     """
-    _, u = _direction(_split(d))
-    _, speed, t = _tangential(_split(dv), u)
-    return _join(_scale(coefficient * normal_force * _coulomb(speed, slip_velocity, smooth), t))
+    _, u = direction(split(d))
+    _, speed, t = _tangential(split(dv), u)
+    return join(scale(coefficient * normal_force * _coulomb(speed, slip_velocity, smooth), t))
+
+
+def contact_terms(
+    d,
+    dv,
+    *,
+    stiffness,
+    damping,
+    distance,
+    friction_coefficient,
+    slip_velocity,
+    exponent=1,
+    smooth=False,
+    smoothing=1e-3,
+):
+    """``(f_i, g)``: the :func:`contact` law on tuple-vectors, with its normal magnitude ``g`` (N).
+
+    ``d``, ``dv`` are tuple-vectors (see :mod:`mass_net.vectors`); ``f_i`` is
+    a tuple-vector (N), ``g`` an array of the components' shape. Coefficients
+    may be arrays that broadcast against the components (one per rollout).
+    Arguments as in :func:`contact`.
+    """
+    g, _, u = buttress_magnitude(d, dv, stiffness, damping, distance, exponent, smooth, smoothing)
+    _, speed, t = _tangential(dv, u)
+    slide = friction_coefficient * g * _coulomb(speed, slip_velocity, smooth)
+    return add(scale(-g, u), scale(slide, t)), g
 
 
 def contact(
@@ -239,13 +224,62 @@ def contact(
     """Non-penetration plus isotropic Coulomb friction (ball against ball).
 
     ``f_i = -g u + mu g c(|v_t|) t``: :func:`buttress` for ``g`` and
-    :func:`friction` with ``F_n = g``. Units as in those laws.
+    :func:`friction` with ``F_n = g``.
+
+    Args:
+      d, dv: ``(dim, ...)`` separation (m) and relative velocity (m/s).
+      stiffness, damping, distance, exponent, smooth, smoothing: the normal
+        law, as in :func:`buttress`.
+      friction_coefficient: ``mu`` (-).
+      slip_velocity: ``v_eps`` (m/s), as in :func:`friction`.
     """
-    dv = _split(dv)
-    g, _, u = _buttress_magnitude(_split(d), dv, stiffness, damping, distance, exponent, smooth, smoothing)
-    _, speed, t = _tangential(dv, u)
-    slide = friction_coefficient * g * _coulomb(speed, slip_velocity, smooth)
-    return _join(_add(_scale(-g, u), _scale(slide, t)))
+    f, _ = contact_terms(
+        split(d),
+        split(dv),
+        stiffness=stiffness,
+        damping=damping,
+        distance=distance,
+        friction_coefficient=friction_coefficient,
+        slip_velocity=slip_velocity,
+        exponent=exponent,
+        smooth=smooth,
+        smoothing=smoothing,
+    )
+    return join(f)
+
+
+def rolling_terms(
+    d,
+    dv,
+    axle,
+    *,
+    stiffness,
+    damping,
+    distance,
+    lateral_friction,
+    rolling_resistance,
+    slip_velocity,
+    exponent=1,
+    smooth=False,
+    smoothing=1e-3,
+):
+    """``(f_i, g)``: the :func:`rolling` law on tuple-vectors, with its normal magnitude ``g`` (N).
+
+    ``d``, ``dv``, ``axle`` are tuple-vectors (see :mod:`mass_net.vectors`);
+    ``f_i`` is a tuple-vector (N), ``g`` an array of the components' shape.
+    Coefficients may be arrays that broadcast against the components (one per
+    rollout). Arguments as in :func:`rolling`.
+    """
+    g, _, u = buttress_magnitude(d, dv, stiffness, damping, distance, exponent, smooth, smoothing)
+    vt, _, _ = _tangential(dv, u)
+    _, a = direction(perpendicular(axle, u))
+    v_lat = scale(dot(vt, a), a)
+    v_lon = sub(vt, v_lat)
+    s_lat, t_lat = direction(v_lat)
+    s_lon, t_lon = direction(v_lon)
+    lateral = scale(g * lateral_friction * _coulomb(s_lat, slip_velocity, smooth), t_lat)
+    longitudinal = scale(g * rolling_resistance * _coulomb(s_lon, slip_velocity, smooth), t_lon)
+    return add(lateral, longitudinal, scale(-g, u)), g
 
 
 def rolling(
@@ -272,23 +306,29 @@ def rolling(
     ``f_i = -g u + mu_lat g c(|v_lat|) v_lat/|v_lat| + c_rr g c(|v_lon|) v_lon/|v_lon|``
 
     Args:
+      d, dv: ``(dim, ...)`` separation (m) and relative velocity (m/s).
       axle: ``(dim, ...)`` axle direction (any length; typically the
         difference of the wheel's two axle masses).
       lateral_friction: ``mu_lat``, Coulomb coefficient across the wheel plane.
       rolling_resistance: ``c_rr``, rolling resistance coefficient along it.
-      Other arguments as in :func:`contact`.
+      stiffness, damping, distance, exponent, smooth, smoothing, slip_velocity:
+        as in :func:`contact`.
     """
-    dv, axle = _split(dv), _split(axle)
-    g, _, u = _buttress_magnitude(_split(d), dv, stiffness, damping, distance, exponent, smooth, smoothing)
-    vt, _, _ = _tangential(dv, u)
-    _, a = _direction(_sub(axle, _scale(_dot(axle, u), u)))
-    v_lat = _scale(_dot(vt, a), a)
-    v_lon = _sub(vt, v_lat)
-    s_lat, t_lat = _direction(v_lat)
-    s_lon, t_lon = _direction(v_lon)
-    lateral = _scale(g * lateral_friction * _coulomb(s_lat, slip_velocity, smooth), t_lat)
-    longitudinal = _scale(g * rolling_resistance * _coulomb(s_lon, slip_velocity, smooth), t_lon)
-    return _join(_add(lateral, longitudinal, _scale(-g, u)))
+    f, _ = rolling_terms(
+        split(d),
+        split(dv),
+        split(axle),
+        stiffness=stiffness,
+        damping=damping,
+        distance=distance,
+        lateral_friction=lateral_friction,
+        rolling_resistance=rolling_resistance,
+        slip_velocity=slip_velocity,
+        exponent=exponent,
+        smooth=smooth,
+        smoothing=smoothing,
+    )
+    return join(f)
 
 
 def planar_wheel(
@@ -316,15 +356,15 @@ def planar_wheel(
       normal_force: ``F_n`` (N).
       lateral_friction, rolling_resistance, slip_velocity: as in :func:`rolling`.
     """
-    dv = _split(dv)
-    _, a = _direction(_split(axle))
-    v_lat = _scale(_dot(dv, a), a)
-    v_lon = _sub(dv, v_lat)
-    s_lat, t_lat = _direction(v_lat)
-    s_lon, t_lon = _direction(v_lon)
-    lateral = _scale(normal_force * lateral_friction * _coulomb(s_lat, slip_velocity, smooth), t_lat)
-    longitudinal = _scale(normal_force * rolling_resistance * _coulomb(s_lon, slip_velocity, smooth), t_lon)
-    return _join(_add(lateral, longitudinal))
+    dv = split(dv)
+    _, a = direction(split(axle))
+    v_lat = scale(dot(dv, a), a)
+    v_lon = sub(dv, v_lat)
+    s_lat, t_lat = direction(v_lat)
+    s_lon, t_lon = direction(v_lon)
+    lateral = scale(normal_force * lateral_friction * _coulomb(s_lat, slip_velocity, smooth), t_lat)
+    longitudinal = scale(normal_force * rolling_resistance * _coulomb(s_lon, slip_velocity, smooth), t_lon)
+    return join(add(lateral, longitudinal))
 
 
 def attraction(d, dv, *, stiffness, max_force, damping, smooth=False):
@@ -336,10 +376,10 @@ def attraction(d, dv, *, stiffness, max_force, damping, smooth=False):
     on the relative velocity that bounds the approach speed to about
     ``F_max / z``.
     """
-    r, u = _direction(_split(d))
+    r, u = direction(split(d))
     pull = stiffness * r
     if smooth:
         pull = max_force * jnp.tanh(pull / max_force)
     else:
         pull = jnp.minimum(pull, max_force)
-    return _join(_add(_scale(pull, u), _scale(damping, _split(dv))))
+    return join(add(scale(pull, u), scale(damping, split(dv))))

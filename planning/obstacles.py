@@ -30,9 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mass_net import laws
+from mass_net import laws, vectors
 from mass_net import network as network_lib
-from mass_net.contacts import _IN_RANGE, ContactGrid, _sum_leading
+from mass_net.contacts import IN_RANGE, ContactGrid
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW
 
 __all__ = ["MAX_BORDER_BALLS", "GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]
@@ -61,8 +61,7 @@ def polyline_distance(x, y, polyline):
         dx, dy = x - ax - t * ux, y - ay - t * uy
         d2 = dx * dx + dy * dy
         best = d2 if best is None else jnp.minimum(best, d2)
-    safe = jnp.where(best > 0, best, 1.0)
-    return jnp.where(best > 0, jnp.sqrt(safe), 0.0)
+    return vectors.safe_sqrt(best)
 
 
 MAX_BORDER_BALLS = 200_000  # a 10 km channel at the default 0.2 m balls; beyond, the obstacle grid would not fit
@@ -203,30 +202,36 @@ class GeneralizedObstacles:
     def _forces(self, x, v):
         """Force on each hull ball ``(2, n_hull, *batch)`` and flags, from kernel-layout ``x``, ``v``."""
         grid = self.grid
-        xw = jnp.take(x, self.masses, axis=1, mode=_IN_RANGE)[:2]  # valid indices: no out-of-range mask
-        vw = jnp.take(v, self.masses, axis=1, mode=_IN_RANGE)[:2]
+        xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)[:2]  # valid indices: no out-of-range mask
+        vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)[:2]
         _, cand, over, _ = grid.lookup(xw)  # candidates (H, *b, C)
         flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
         centers = jnp.asarray(grid.padded_centers()[:, :2].T, x.dtype)  # (2, n + 1)
         radii = jnp.asarray(grid.padded_radii(), x.dtype)
         near = jnp.moveaxis(cand, -1, 0)  # (C, H, *b)
-        pc = jnp.take(centers, near, axis=1, mode=_IN_RANGE)
+        pc = jnp.take(centers, near, axis=1, mode=IN_RANGE)
         rw = jnp.asarray(self.hull_radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
-        distance = jnp.take(radii, near, mode=_IN_RANGE) + rw[None] + self.safety_distance
+        distance = jnp.take(radii, near, mode=IN_RANGE) + rw[None] + self.safety_distance
         # The law in a branch of its own (skipped when every candidate is the far padding ball, where
         # it is zero), so that XLA CPU cannot fuse it into each consumer and recompute it there, as
         # in mass_net.contacts.TerrainContact.pair_terms.
         fx, fy = lax.cond(jnp.any(near < self.n_balls), self._law, self._no_law, (pc, xw, vw, distance))
-        # pushes the hull ball away; summed over the candidates as slices (see contacts._sum_leading)
-        return (_sum_leading(fx), _sum_leading(fy)), flags
+        # pushes the hull ball away; summed over the candidates as slices (see vectors.sum_slices)
+        return (vectors.sum_slices(fx, 0), vectors.sum_slices(fy, 0)), flags
 
     def _law(self, operands):
         """Per-candidate force ``(fx, fy)`` ``(C, n_hull, *batch)`` on the hull balls."""
         pc, xw, vw, distance = operands
         d = (pc[0] - xw[0][None], pc[1] - xw[1][None])  # from the hull ball to the obstacle ball
         dv = (-jnp.broadcast_to(vw[0][None], pc.shape[1:]), -jnp.broadcast_to(vw[1][None], pc.shape[1:]))
-        g, _, u = laws._buttress_magnitude(
-            d, dv, self.stiffness, self.damping, distance, 1, self.smooth, self.smoothing
+        g, _, u = laws.buttress_magnitude(
+            d,
+            dv,
+            stiffness=self.stiffness,
+            damping=self.damping,
+            distance=distance,
+            smooth=self.smooth,
+            smoothing=self.smoothing,
         )
         return -g * u[0], -g * u[1]
 
@@ -256,8 +261,7 @@ class GeneralizedObstacles:
         for j in real:
             cx, cy = self.centers[j].tolist()
             dx, dy = xy[0] - cx, xy[1] - cy
-            d2 = dx * dx + dy * dy
-            dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+            dist = vectors.safe_sqrt(dx * dx + dy * dy)
             # one reduction over the hull balls per obstacle (sampled, not per step)
             best = jnp.minimum(best, jnp.min(dist - rw, axis=0) - float(self.radii[j]))
         return best

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net import laws
+from mass_net import vectors
 
 __all__ = ["TargetLaw", "advance_progress", "mixture", "pull_force", "target_forces"]
 
@@ -74,8 +74,7 @@ def advance_progress(law: TargetLaw, q, ref_xy):
     rows = []
     for i in range(law.n_subgoals):
         gx, gy = law.subgoals[i].tolist()
-        d2 = (x - gx) ** 2 + (y - gy) ** 2
-        dist = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+        dist = vectors.safe_sqrt((x - gx) ** 2 + (y - gy) ** 2)
         margin = float(law.tolerances[i]) - dist
         if law.smooth:
             inside = jax.nn.sigmoid(margin / law.switching_width)
@@ -112,7 +111,7 @@ def target_forces(law: TargetLaw, placements, ref_xy):
     out = []
     for i in range(law.n_subgoals):
         d = (placements[i, 0] - ref_xy[0], placements[i, 1] - ref_xy[1])
-        r, u = laws._direction(d)
+        r, u = vectors.direction(d)
         pull = law.stiffness * r
         if law.smooth:
             pull = law.max_force * jnp.tanh(pull / law.max_force)
