@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mass_net import NetworkBuilder, laws
+from mass_net import NetworkBuilder, laws, vectors
 
 pytestmark = pytest.mark.usefixtures("x64")
 
@@ -86,7 +86,7 @@ def test_attraction_saturates():
     assert np.all(np.abs(np.asarray(smooth)) <= 120.0)
 
 
-def test_smooth_variants_converge_to_exact_and_have_gradients_everywhere():
+def test_smooth_variants_converge_to_exact():
     d, dv = _pairs(seed=3)
     exact = laws.buttress(d, dv, stiffness=1e3, damping=3.0, distance=0.4)
     errors = []
@@ -97,13 +97,103 @@ def test_smooth_variants_converge_to_exact_and_have_gradients_everywhere():
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 1e3 * 1e-5 * 2
 
-    def energy(dist):
-        return jnp.sum(
-            laws.buttress(d * dist, dv, stiffness=1e3, damping=3.0, distance=0.4, smooth=True, smoothing=1e-3)
-        )
 
-    g = jax.grad(energy)(1.0)
-    assert np.isfinite(float(g)) and float(g) != 0.0
+# -- gradients of the smooth laws against central finite differences ------------------------------
+
+_NORMAL = dict(stiffness=1e3, damping=5.0, distance=0.3, smooth=True, smoothing=1e-3)
+_SMOOTH_LAWS = {
+    "buttress": lambda d, dv: laws.buttress(d, dv, **_NORMAL),
+    "contact": lambda d, dv: laws.contact(d, dv, friction_coefficient=0.6, slip_velocity=0.05, **_NORMAL),
+    "rolling": lambda d, dv: laws.rolling(
+        d,
+        dv,
+        jnp.array([[0.3], [1.0], [0.1]]),
+        lateral_friction=0.8,
+        rolling_resistance=0.05,
+        slip_velocity=0.05,
+        **_NORMAL,
+    ),
+    "friction": lambda d, dv: laws.friction(d, dv, 7.0, coefficient=0.6, slip_velocity=0.05, smooth=True),
+    "attraction": lambda d, dv: laws.attraction(d, dv, stiffness=40.0, max_force=3.0, damping=2.0, smooth=True),
+    "spring": lambda d, dv: laws.spring(d, dv, stiffness=40.0, rest_length=0.0),
+}
+_U = np.array([0.36, -0.48, 0.8])  # a unit vector, not along an axis
+_DV = np.array([0.2, 0.1, -0.3])  # m/s, with a tangential part
+# Central differences in float64. Their step h (m, m/s) is 1e-7, or 1e-9 at 1e-4 m from zero length, where
+# u = d / r turns on the scale r: truncation (h / scale)^2 stays below 1e-8 of the gradient (the sharpest kink
+# is the smoothing width, 1e-3 m) and round-off eps |f| / h below 1e-8 of it; measured errors are 2e-10 of
+# the gradient's largest entry.
+_POINTS = {  # (d (m), dv (m/s), h) of one pair; the contact distance is 0.3 m
+    "inside": (0.28 * _U, _DV, 1e-7),
+    "contact onset": (0.3 * _U, _DV, 1e-7),  # r = l_c: the kink the smooth laws round off
+    "near zero slip": (0.28 * _U, 1e-4 * np.array([0.8, 0.0, -0.36]), 1e-7),  # tangential speed 1e-4 m/s
+    "zero slip": (0.28 * _U, np.zeros(3), 1e-7),
+    "near zero length": (1e-4 * _U, _DV, 1e-9),
+    "zero length": (np.zeros(3), _DV, 1e-7),
+}
+# No derivative exists here: the force's direction u = d / r flips through d = 0 while its magnitude stays
+# finite (the normal law pushes with k l_c at r = 0), so only finiteness is checked.
+_NO_DERIVATIVE = {(law, "zero length") for law in ("buttress", "contact", "rolling")}
+# Known, measured (2026-12): the safe direction gives u = 0 with a zero derivative at exactly zero length
+# and at zero tangential speed, so a law that is smooth and linear there loses that term of its gradient:
+# the zero-rest-length spring and the attraction (k) at d = 0, the Coulomb viscous core (mu F_n / v_eps)
+# at v_t = 0 in friction, contact and rolling. Strict: a fixed law turns these into failures; then drop them.
+_SAFE_DIRECTION_DROPS = {
+    ("spring", "zero length"),
+    ("attraction", "zero length"),
+    ("friction", "zero slip"),
+    ("contact", "zero slip"),
+    ("rolling", "zero slip"),
+}
+_FD_RTOL = 1e-8  # of the largest entry of the finite-difference gradient
+_FD_ATOL = 1e-9  # N/m, N*s/m
+
+
+def _grad_and_central_difference(law, d, dv, step):
+    """The gradient of ``w . f(d, dv)`` (fixed ``w``) over the 6 entries of ``(d, dv)``, and its central FD."""
+    weights = jnp.array([[0.3], [-0.7], [0.5]])
+
+    def weighted(z):
+        return jnp.sum(weights * law(z[:3].reshape(3, 1), z[3:].reshape(3, 1)))
+
+    z = jnp.asarray(np.concatenate([d, dv]))
+    grad = np.asarray(jax.grad(weighted)(z))
+    shifted = jax.vmap(weighted)(jnp.concatenate([z + step * jnp.eye(6), z - step * jnp.eye(6)]))
+    fd = np.asarray(shifted[:6] - shifted[6:]) / (2 * step)
+    return grad, fd
+
+
+def _cases():
+    for law in _SMOOTH_LAWS:
+        for point in _POINTS:
+            marks = []
+            if (law, point) in _SAFE_DIRECTION_DROPS:
+                marks = [pytest.mark.xfail(strict=True, reason="the safe direction drops a linear term at 0")]
+            yield pytest.param(law, point, marks=marks, id=f"{law}-{point}")
+
+
+@pytest.mark.parametrize(("law", "point"), list(_cases()))
+def test_smooth_law_gradients_are_finite_and_equal_central_differences(law, point):
+    """Gradients w.r.t. separation and relative velocity, at ordinary and singular points of each law."""
+    grad, fd = _grad_and_central_difference(_SMOOTH_LAWS[law], *_POINTS[point])
+    assert np.all(np.isfinite(grad)), grad
+    if (law, point) in _NO_DERIVATIVE:
+        return
+    np.testing.assert_allclose(grad, fd, rtol=0, atol=_FD_RTOL * np.max(np.abs(fd)) + _FD_ATOL)
+
+
+def test_safe_lengths_have_the_central_difference_gradient_at_zero():
+    """At 0 the length |d| has a zero central difference, and the safe lengths a zero gradient."""
+    lengths = (
+        vectors.safe_norm,
+        lambda z: vectors.direction(tuple(z))[0],
+        lambda z: vectors.safe_sqrt(jnp.sum(z * z)),
+    )
+    for length in lengths:
+        for z in (jnp.zeros(3), jnp.asarray(1e-3 * _U)):
+            grad = np.asarray(jax.grad(length)(z))
+            fd = [(length(z.at[i].add(1e-7)) - length(z.at[i].add(-1e-7))) / 2e-7 for i in range(3)]
+            np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-8)
 
 
 def test_builder_rejects_bad_input_with_the_value():
