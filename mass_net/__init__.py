@@ -9,8 +9,10 @@ from mass_net import (
     memory,
     network,
     parallel,
+    pytree,
     stability,
     terrain,
+    vectors,
     vehicles,
 )
 from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet
@@ -37,9 +39,11 @@ __all__ = [
     "memory",
     "network",
     "parallel",
+    "pytree",
     "rollout",
     "stability",
     "terrain",
+    "vectors",
     "vehicles",
     "verlet",
 ]

@@ -26,9 +26,9 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net._dataclass import pytree_dataclass
 from mass_net.law_table import LAWS, LawSpec
 from mass_net.link_kernel import LinkKernel, accumulator, row_gather, row_scatter
+from mass_net.pytree import pytree_dataclass
 
 __all__ = [
     "LAWS",

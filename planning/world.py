@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mass_net import NetworkBuilder, contacts, integrate, memory, stability, vehicles
-from mass_net._dataclass import pytree_dataclass
+from mass_net.pytree import pytree_dataclass
 from planning import frame
 from planning.ground import make_terrain, rock_balls
 from planning.obstacles import GeneralizedObstacles, border_balls, polyline_distance_np
