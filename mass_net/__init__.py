@@ -1,7 +1,9 @@
 """mass_net: CORDIS-ANIMA physical models (punctual masses and interaction links) in JAX."""
 
 from mass_net import (
+    contact_grid,
     contacts,
+    files,
     integrate,
     law_table,
     laws,
@@ -11,6 +13,7 @@ from mass_net import (
     parallel,
     pytree,
     stability,
+    state,
     terrain,
     vectors,
     vehicles,
@@ -31,7 +34,9 @@ __all__ = [
     "Trajectory",
     "Verlet",
     "batch_rollout",
+    "contact_grid",
     "contacts",
+    "files",
     "integrate",
     "law_table",
     "laws",
@@ -42,6 +47,7 @@ __all__ = [
     "pytree",
     "rollout",
     "stability",
+    "state",
     "terrain",
     "vectors",
     "vehicles",

@@ -14,7 +14,7 @@ include a safety distance". Here:
   horizontal plane (obstacles are vertical columns; in 3-D the terrain and the
   rocks carry the vertical contact).
 
-The obstacle balls are static, so they go into a :class:`~mass_net.contacts.ContactGrid`
+The obstacle balls are static, so they go into a :class:`~mass_net.contact_grid.ContactGrid`
 built once; each hull ball gathers a fixed number of candidates per step.
 
 Geometry helpers (:func:`polyline_distance`, :func:`border_balls`) are exact
@@ -33,7 +33,7 @@ from jax import lax
 
 from mass_net import laws, vectors
 from mass_net import network as network_lib
-from mass_net.contacts import IN_RANGE, ContactGrid
+from mass_net.contact_grid import IN_RANGE, ContactGrid
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW
 
 __all__ = ["MAX_BORDER_BALLS", "GeneralizedObstacles", "border_balls", "polyline_distance", "polyline_distance_np"]

@@ -19,7 +19,7 @@ every run; the deadline catches a case that takes long (a hang blocks the run).
 Not generated: moderately large terrains (``terrain.size`` of 1e4 m, a
 ``spacing`` of 1 mm), which allocate gigabytes until the terrain's memory budget
 (another branch) lands; 1e30 is refused at once. Tolerated: the numpy
-``RuntimeWarning`` (invalid value in cast) that ``mass_net.contacts.ContactGrid``
+``RuntimeWarning`` (invalid value in cast) that ``mass_net.contact_grid.ContactGrid``
 prints before refusing a grid whose cell count overflows int64, so the error
 line is looked for on any line of stderr.
 """

@@ -9,7 +9,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mass_net import NetworkBuilder, contacts, integrate, link_kernel, memory, rollout, terrain, vehicles, verlet
+from mass_net import (
+    NetworkBuilder,
+    contact_grid,
+    contacts,
+    integrate,
+    link_kernel,
+    memory,
+    rollout,
+    terrain,
+    vehicles,
+    verlet,
+)
 from tests.worlds import vehicle_world
 
 G = 9.81
@@ -31,7 +42,7 @@ def test_contact_grid_never_misses_a_ball_within_reach():
     rng = np.random.default_rng(0)
     centers = np.column_stack([rng.uniform(0, 5, 3000), rng.uniform(0, 3, 3000), rng.normal(0, 0.05, 3000)])
     radii = rng.uniform(0.05, 0.15, 3000)
-    grid = contacts.ContactGrid(centers, radii, reach=0.2, cell_size=0.1)
+    grid = contact_grid.ContactGrid(centers, radii, reach=0.2, cell_size=0.1)
     queries = np.column_stack([rng.uniform(-0.6, 5.6, 800), rng.uniform(-0.6, 3.6, 800)])
     cells, inside = grid.cells(jnp.asarray(queries.T))
     cells, inside = np.asarray(cells), np.asarray(inside)
