@@ -14,15 +14,25 @@ evaluator: 3.3 s cold, 0.32 s warm); a known JAX report (jax-ml/jax#38445)
 has CPU entries rejected on reload on some AVX-512 machines with other
 jaxlib versions, which then only costs the compile, never a wrong result.
 A cached executable is the same program: its results are the same bits.
+
+The evaluator also keeps its traced programs there (:func:`exported`): a
+rollout program serialized with ``jax.export``, keyed by everything it was
+traced from (the world's identity, the inputs' shapes, the options, this
+code and JAX's version). A later process with the same world loads it
+instead of tracing the rollout again, so a warm start pays only loading:
+the corridor's evaluator 0.2 s instead of 1 s. Every run, warm or cold,
+executes the deserialized program, so a cache hit cannot change a bit.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import shutil
 from pathlib import Path
 
-__all__ = ["DEFAULT_MAX_BYTES", "clear", "default_dir", "enable", "info"]
+__all__ = ["DEFAULT_MAX_BYTES", "MAX_EXPORTS", "clear", "default_dir", "enable", "exported", "info"]
 
 DEFAULT_MAX_BYTES = 2 * 2**30
 """The cache folder's size cap (bytes): JAX drops the least recently used entries beyond it."""
@@ -58,10 +68,81 @@ def enable(folder=None, *, max_bytes=DEFAULT_MAX_BYTES) -> Path | None:
     return folder
 
 
+#: The most traced programs kept (``exports/`` of the cache folder); the least recently used go first.
+MAX_EXPORTS = 256
+_EXPORTS = "exports"
+
+
+@functools.cache
+def _code_digest() -> str:
+    """A digest of physplan's own source files: a traced program is only reused by the code that traced it."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent.parent
+    for package in ("mass_net", "haptics", "planning"):
+        for path in sorted((root / package).rglob("*.py")):
+            h.update(path.relative_to(root).as_posix().encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _exports_dir() -> Path | None:
+    """Where traced programs are kept: ``exports/`` of JAX's cache folder while the cache is on, else ``None``."""
+    import jax
+
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder or not jax.config.jax_enable_compilation_cache:
+        return None
+    return Path(folder) / _EXPORTS
+
+
+def exported(key, trace):
+    """The ``jax.export.Exported`` program traced from ``key``: loaded from the cache folder, or ``trace()``-d.
+
+    ``key``: text naming everything the program is traced from (its inputs'
+    shapes and dtypes included); this code's digest, JAX's and jaxlib's
+    versions and the x64 mode are added. ``trace``: ``() -> Exported``. A new
+    program is written atomically; an unreadable one is traced again. With
+    the cache off (:func:`enable` not called, ``--no-cache``), every program
+    is traced. Either way the program returned is a deserialized one, so a
+    freshly traced program and a loaded one are the same module.
+    """
+    import jax
+    import jaxlib
+
+    from mass_net.files import write_atomic
+
+    folder = _exports_dir()
+    if folder is None:
+        return jax.export.deserialize(trace().serialize())
+    full = "\n".join([key, _code_digest(), jax.__version__, jaxlib.__version__, str(jax.config.jax_enable_x64)])
+    path = folder / f"{hashlib.sha256(full.encode()).hexdigest()}.jaxexport"
+    if path.is_file():
+        try:
+            program = jax.export.deserialize(bytearray(path.read_bytes()))
+            os.utime(path)  # recently used
+            return program
+        except Exception:  # an entry of another jaxlib, or a torn file: trace it again
+            pass
+    data = trace().serialize()
+    try:
+        write_atomic(path, data)
+        _prune(folder)
+    except OSError:  # an unwritable cache never refuses a run
+        pass
+    return jax.export.deserialize(data)
+
+
+def _prune(folder: Path) -> None:
+    entries = sorted(folder.glob("*.jaxexport"), key=lambda f: f.stat().st_mtime)
+    for old in entries[: max(0, len(entries) - MAX_EXPORTS)]:
+        old.unlink(missing_ok=True)
+
+
 def info(folder=None) -> dict:
-    """``{"folder", "entries", "bytes"}`` of the cache folder."""
+    """``{"folder", "entries", "bytes"}`` of the cache folder (compiled executables and traced programs)."""
     folder = Path(folder) if folder is not None else default_dir()
     files = [f for f in folder.glob("*") if f.is_file()] if folder.is_dir() else []
+    files += [f for f in (folder / _EXPORTS).glob("*.jaxexport")] if (folder / _EXPORTS).is_dir() else []
     return {"folder": str(folder), "entries": len(files), "bytes": sum(f.stat().st_size for f in files)}
 
 

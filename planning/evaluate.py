@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import collections
 import hashlib
+import re
 import time
 from functools import partial
 
@@ -25,6 +26,7 @@ import numpy as np
 from jax import lax
 
 from mass_net import integrate, parallel
+from planning import cache
 from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
 from planning.metrics import Monitor, mean_rows
@@ -176,17 +178,47 @@ def clear_programs() -> None:
     _BY_TEXT.clear()
 
 
+class _Program:
+    """A compiled rollout program, called with the arguments of :func:`_run` (flattened for the export)."""
+
+    def __init__(self, compiled):
+        self.compiled = compiled
+
+    def __call__(self, *args):
+        return self.compiled(*jax.tree_util.tree_leaves(args))
+
+
+def _export(world, tree, leaves, n_samples, record_every, relief_grid):
+    """:func:`_run` for these inputs traced and exported (``jax.export``): a program of the flat input leaves."""
+
+    def rollout_program(*flat):
+        return _run(world, *jax.tree_util.tree_unflatten(tree, flat), n_samples, record_every, relief_grid)
+
+    return jax.export.export(jax.jit(rollout_program))(*leaves)
+
+
+_LOCATION = re.compile(r"^#loc.*$|\s*loc\(#loc\d*\)|\s*loc\([^()]*\)", re.M)
+
+
+def _without_locations(module_text: str) -> str:
+    """A program's text without its source locations (which hold the call site: another caller, other text)."""
+    return _LOCATION.sub("", module_text)
+
+
 def compiled_run(world, args, n_samples, record_every, relief_grid):
     """The compiled rollout program for ``args`` (world parameters, starts, placements, coefficients, reliefs),
     and its compile time.
 
     Equal worlds (:meth:`~planning.world.World.identity`) with inputs of the
     same shapes, dtypes and placement share one program without tracing
-    again. A world of the same structure with other numbers (friction,
-    masses, gains, terrain heights: :meth:`~planning.world.World.parameters`)
-    is traced, lowers to the same program text, and shares the compiled
-    program too: nothing is compiled. The 16 most recently used of each are
-    kept. The compile time is ``0.0`` for a program already compiled.
+    again; with the persistent cache on, a later process loads the traced
+    program (:func:`planning.cache.exported`) instead of tracing it. A world
+    of the same structure with other numbers (friction, masses, gains,
+    terrain heights: :meth:`~planning.world.World.parameters`) is traced,
+    gives the same program text, and shares the compiled program: nothing is
+    compiled. Every program runs as the deserialized export, traced now or
+    loaded, so where it came from changes no bit. The 16 most recently used
+    of each kind are kept. The compile time is ``0.0`` for a program already compiled.
     """
     leaves, tree = jax.tree_util.tree_flatten(args)
     shapes = tuple((a.shape, str(a.dtype), a.sharding) for a in leaves)
@@ -195,11 +227,16 @@ def compiled_run(world, args, n_samples, record_every, relief_grid):
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
     t0 = time.perf_counter()
-    lowered = _run.lower(world, *args, n_samples, record_every, relief_grid)
-    digest = hashlib.sha256(lowered.as_text().encode()).hexdigest()
+    text_key = repr((world.fingerprint(), str(tree), shapes, n_samples, record_every, relief_grid, parallel.LANES))
+    exported = cache.exported(text_key, lambda: _export(world, tree, leaves, n_samples, record_every, relief_grid))
+    digest = hashlib.sha256(_without_locations(exported.mlir_module()).encode()).hexdigest()
     program = _BY_TEXT.get(digest)
     if program is None:
-        program = lowered.compile()
+
+        def rollout_program(*flat):  # the name compile logs and counts see
+            return exported.call(*flat)
+
+        program = _Program(jax.jit(rollout_program).lower(*leaves).compile())
     _remember(_BY_TEXT, digest, program)
     _remember(_PROGRAMS, key, program)
     return program, time.perf_counter() - t0

@@ -148,6 +148,14 @@ class World:
     def __hash__(self):
         return hash(self.identity())
 
+    def fingerprint(self) -> str:
+        """:meth:`identity` as a hex digest that is the same in every process (keys of files on disk)."""
+        cached = self.__dict__.get("_fingerprint")
+        if cached is None:
+            cached = hashlib.sha256(repr(self.identity()).encode()).hexdigest()
+            object.__setattr__(self, "_fingerprint", cached)
+        return cached
+
     def parameters(self) -> WorldParams:
         """Its numbers as data (:class:`WorldParams`, in the world's precision), for :meth:`bind`.
 

@@ -17,17 +17,21 @@ EXAMPLES = ROOT / "examples"
 _COUNTING = """
 import sys
 from jax import monitoring
-from planning import cli
-hits = []
+from planning import cli, evaluate
+hits, traces = [], []
 monitoring.register_event_listener(lambda name, **kw: hits.append(name) if name.endswith("cache_hits") else None)
+real = evaluate.rollout_plans
+evaluate.rollout_plans = lambda *a, **k: traces.append(1) or real(*a, **k)
 status = cli.main(sys.argv[1:])
+print(f"traces: {len(traces)}")
 print(f"cache hits: {len(hits)}")
 sys.exit(status)
 """
 
 
 def _physplan(args, folder):
-    """``physplan ARGS`` in a fresh process with the cache in ``folder``; it prints its count of cache hits."""
+    """``physplan ARGS`` in a fresh process with the cache in ``folder``; it prints its count of cache hits
+    (and of the rollout's traces, in ``stdout``)."""
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env["PHYSPLAN_CACHE_DIR"] = str(folder)
     run = subprocess.run(
@@ -38,7 +42,7 @@ def _physplan(args, folder):
 
 
 def _verdict(stdout):
-    return [line for line in stdout.splitlines() if not line.startswith(("wall", "compile", "cache hits"))]
+    return [line for line in stdout.splitlines() if not line.startswith(("wall", "compile", "cache hits", "traces"))]
 
 
 def test_a_second_evaluate_loads_the_compiled_program_from_the_cache(tmp_path):
@@ -47,9 +51,11 @@ def test_a_second_evaluate_loads_the_compiled_program_from_the_cache(tmp_path):
     scenario.dump(dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=0.5)), path)
     folder = tmp_path / "cache"
     cold, cold_hits = _physplan(["evaluate", str(path), "--quiet"], folder)
-    assert cold_hits == 0 and any(f.name.startswith("jit__run-") for f in folder.iterdir())
+    assert cold_hits == 0 and any(f.name.startswith("jit_rollout_program-") for f in folder.iterdir())
+    assert "traces: 1" in cold.stdout and len(list((folder / "exports").glob("*.jaxexport"))) == 1
     warm, warm_hits = _physplan(["evaluate", str(path), "--quiet"], folder)
     assert warm_hits >= 1  # the rollout program (and the small ones) loaded, not compiled
+    assert "traces: 0" in warm.stdout  # the traced program loaded too: the rollout is not traced again
     assert _verdict(warm.stdout) == _verdict(cold.stdout)
     _, off_hits = _physplan(["evaluate", str(path), "--quiet", "--no-cache"], tmp_path / "unused")
     assert off_hits == 0 and not (tmp_path / "unused").exists()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -21,7 +22,10 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 @pytest.fixture
 def traces(monkeypatch):
-    """How many times the rollout was traced (each new compiled program traces it once)."""
+    """How many times the rollout was traced (each new compiled program traces it once).
+
+    The persistent cache is off meanwhile: its traced programs would spare a trace.
+    """
     count = {"n": 0}
     real = evaluate.rollout_plans
 
@@ -31,7 +35,10 @@ def traces(monkeypatch):
 
     monkeypatch.setattr(evaluate, "rollout_plans", counting)
     evaluate.clear_programs()
-    return count
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    yield count
+    jax.config.update("jax_enable_compilation_cache", was)
 
 
 def _corridor(duration=0.3, **targets):
@@ -46,7 +53,7 @@ def test_equal_worlds_compile_once_and_worlds_of_other_numbers_share_the_compile
     a, b = build_world(_corridor()), build_world(_corridor())
     assert a is not b and a == b and hash(a) == hash(b)
     plan = _corridor().placements[None]
-    with counting_compiles("_run") as compiles:
+    with counting_compiles("rollout_program") as compiles:
         first, _ = Evaluator(a, batch_size=4).chunk(plan)
         assert traces["n"] == 1 and compiles["n"] == 1
         again, _ = Evaluator(b, batch_size=3).chunk(plan)  # 3 and 4 plans: the same 16 lanes
@@ -82,7 +89,7 @@ def test_obstacle_balls_subgoals_and_masses_are_data_of_one_compiled_program(tra
     plans = base.placements[None] + np.array([[[0.0, 0.0], [0.0, 0.0]], [[0.2, -0.1], [0.1, 0.1]]])
     a, b = build_world(base), build_world(_moved(base, 0.3))
     assert a != b
-    with counting_compiles("_run") as compiles:
+    with counting_compiles("rollout_program") as compiles:
         first, _ = Evaluator(a, batch_size=2).chunk(plans)
         shared, _ = Evaluator(b, batch_size=2).chunk(plans)
         assert compiles["n"] == 1 and traces["n"] == 2

@@ -102,7 +102,7 @@ def test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory():
     def temp_mib(duration, checkpoint):
         scn = _variant(EXAMPLES / "corridor_train.toml", duration=duration)
         obj = Objective(scn, 64, checkpoint=checkpoint)
-        compiled = obj._value_and_grad.lower(jnp.zeros((64, 2, 2), jnp.float32)).compile()
+        compiled = obj._value_and_grad.lower(jnp.zeros((64, 2, 2), jnp.float32), obj.world.parameters()).compile()
         return compiled.memory_analysis().temp_size_in_bytes / 2**20
 
     long = temp_mib(20.0, True)  # 20,000 steps, 2,000 checkpointed samples
