@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from mass_net import vectors
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN, describe_flags
 from planning import targets as targets_lib
 from planning.obstacles import polyline_distance
@@ -173,7 +174,7 @@ class Monitor:
             out.update(self._costs(acc, x, q))
         step = [a - b for a, b in zip(ref, acc["previous"])]
         sq = sum(s * s for s in step)
-        out["path"] = acc["path"] + jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+        out["path"] = acc["path"] + vectors.safe_sqrt(sq)
         out["previous"] = jnp.stack(ref)
         return out
 

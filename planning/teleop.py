@@ -51,7 +51,7 @@ class WorldEnvironment:
         self.world = world
         s = world.scenario
         if placements is None:  # the world's scenario is in the world's frame already
-            placements = s.placements if s.placements is not None else [g.position for g in s.subgoals]
+            placements = s.placements  # targets.placements, or the subgoals
         else:  # given in the scenario file's frame (planning.frame)
             placements = np.asarray(placements, np.float64) - world.origin[:2]
         self.placements = np.asarray(placements, np.float64).reshape(-1, 2)
@@ -160,7 +160,7 @@ def auto_gesture(world, device, workspace, *, target=None, speed=1.0, hold=None)
     """
     s = world.scenario
     if target is None:
-        target = s.placements[0] if s.placements is not None else s.subgoals[0].position
+        target = s.placements[0]  # targets.placements, or the subgoals
     start = np.asarray(s.vehicle.start, np.float64)[:2]
     pts = np.stack([workspace.to_handle(start), workspace.to_handle(np.asarray(target, np.float64))])
     dist = float(np.linalg.norm(np.asarray(target) - start))

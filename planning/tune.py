@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mass_net import parallel
+from mass_net import parallel, vectors
 from mass_net.files import atomic_target
 from planning import targets as targets_lib
 from planning.ensemble import Ensemble
@@ -190,7 +190,7 @@ class Objective:
         ahead = 0.0
         for i, (gx, gy) in enumerate(self.goals.tolist()):
             d2 = (ref[0] - gx) ** 2 + (ref[1] - gy) ** 2
-            ahead = ahead + weights[i] * jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+            ahead = ahead + weights[i] * vectors.safe_sqrt(d2)
         n = self.n_samples
         w = self.weights
         progress = jnp.sum(1.0 - q, axis=0) + ahead / self.path_length
