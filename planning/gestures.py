@@ -26,10 +26,11 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 from pathlib import Path
 
 import numpy as np
+
+from planning.scenario import checks
 
 __all__ = ["GestureError", "load"]
 
@@ -162,13 +163,13 @@ def _is_float(text):
 
 
 def _number(path, key, value, *, gt=None, ge=None):
-    """``value`` as a float if it is a finite JSON number ``> gt`` / ``>= ge``."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise GestureError(f"{path}: {key}: expected a finite number, found {value!r}")
-    if (gt is not None and not value > gt) or (ge is not None and not value >= ge):
-        bound = f"> {gt:g}" if gt is not None else f">= {ge:g}"
-        raise GestureError(f"{path}: {key}: expected a number {bound}, found {value!r}")
-    return float(value)
+    """``value`` as a float if it is a finite JSON number ``> gt`` / ``>= ge``: the scenario format's check."""
+    problems = checks.Problems()
+    number = checks.Number(gt=gt, ge=ge)(problems, key, value)
+    if number is checks.INVALID:
+        problem = problems[0]
+        raise GestureError(f"{path}: {problem.key}: {problem.message}")
+    return number
 
 
 def _array(path, key, value, width):
