@@ -39,7 +39,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-METHODS = ("adam", "cem", "random", "hybrid")
+from planning.scenario.schema import METHODS  # noqa: E402 (after the path insert)
+
 # Sizes tried by default (adam's multi-start, the population of cem and random): each method is
 # compared at its own best. cem at 4 succeeds on 2 and 1 seeds of 5, at 16 it needs more rollouts
 # than at 8; adam at 1 start fails the S-bend.

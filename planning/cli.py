@@ -54,6 +54,7 @@ from planning.cli_support import (
     scenario_path,
 )
 from planning.evaluate_cli import cmd_evaluate
+from planning.scenario import schema
 
 __all__ = ["BadInput", "add_memory_option", "main", "make_world", "memory_budget"]
 
@@ -231,7 +232,7 @@ def build_parser():
     ck.set_defaults(func=cmd_check)
     tn = sub.add_parser("tune", help="tune the target placements until the vehicle passes")
     tn.add_argument("scenario", nargs="?", help=f"scenario TOML (default: the embedded {DEFAULT_SCENARIO})")
-    tn.add_argument("--method", choices=["adam", "cem", "random", "hybrid"], help="default: the scenario's [tune]")
+    tn.add_argument("--method", choices=schema.METHODS, help="default: the scenario's [tune]")
     tn.add_argument("--starts", type=int, metavar="N", help="placements optimised together")
     tn.add_argument("--iters", type=int, metavar="K", help="iterations")
     tn.add_argument("--seed", type=int, metavar="S", help="seed of the starts and of the sampling methods")

@@ -58,11 +58,12 @@ from planning import targets as targets_lib
 from planning.ensemble import Ensemble
 from planning.evaluate import Evaluator, rollout_plans
 from planning.metrics import mean_rows
+from planning.scenario import schema
 from planning.world import build_world
 
 __all__ = ["METHODS", "Objective", "TuneResult", "tune"]
 
-METHODS = ("adam", "random", "cem", "hybrid")
+METHODS = schema.METHODS  # the scenario format's [tune] methods: one list
 _MAX_GRAD_NORM = 1e6
 
 
