@@ -31,7 +31,7 @@ from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
 from planning.metrics import Monitor, mean_rows
 
-__all__ = ["Evaluator", "PlanRecords", "clear_programs", "compiled_run", "rollout_plans"]
+__all__ = ["Evaluator", "PlanRecords", "clear_programs", "compiled_run", "concat_records", "rollout_plans"]
 
 
 class PlanRecords:
@@ -56,6 +56,35 @@ class PlanRecords:
         shift = np.zeros(self.positions.shape[-1])
         shift[: self.origin.size] = self.origin
         return np.asarray(self.positions, np.float64) + shift
+
+
+def concat_records(records):
+    """One :class:`PlanRecords` of a PlanRecords or a list of them (one per chunk, in order), or ``None``.
+
+    ``None`` entries (chunks run without records) are skipped; ``None`` when nothing is left.
+
+    Raises:
+      ValueError: the chunks do not share their times, masses and origin.
+    """
+    if records is None:
+        return None
+    if isinstance(records, PlanRecords):
+        return records
+    records = [r for r in records if r is not None]
+    if not records:
+        return None
+    first = records[0]
+    for r in records[1:]:
+        if (
+            r.time.shape != first.time.shape
+            or not np.array_equal(r.masses, first.masses)
+            or not np.array_equal(r.origin, first.origin)
+        ):
+            raise ValueError("records: every PlanRecords must share the same times, masses and origin")
+    if len(records) == 1:
+        return first
+    positions = np.concatenate([r.positions for r in records])
+    return PlanRecords(first.time, positions, first.masses, first.origin)
 
 
 def _pull_external(world, law, placements_k, weights, x, v):

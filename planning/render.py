@@ -57,6 +57,7 @@ from PIL import Image
 
 from mass_net.files import atomic_target
 from planning import map_layers
+from planning.evaluate import concat_records
 
 __all__ = ["ANIMATION_FORMATS", "STILL_FORMATS", "render", "teleop_plot"]
 
@@ -74,20 +75,10 @@ _N_FINAL = 4  # final poses drawn in a still image
 
 def _concat_records(records):
     """``(time (R,), positions (k, R, n, dim), masses)`` from a PlanRecords or a list of them."""
+    records = concat_records(records)
     if records is None:
         return None
-    if isinstance(records, list | tuple):
-        records = [r for r in records if r is not None]
-        if not records:
-            return None
-        time = np.asarray(records[0].time, np.float64)
-        masses = np.asarray(records[0].masses)
-        for r in records[1:]:
-            if np.asarray(r.time).shape != time.shape or not np.array_equal(np.asarray(r.masses), masses):
-                raise ValueError("records: every PlanRecords must share the same times and masses")
-        positions = np.concatenate([np.asarray(r.positions, np.float64) for r in records])
-        return time, positions, masses
-    return np.asarray(records.time, np.float64), np.asarray(records.positions, np.float64), np.asarray(records.masses)
+    return np.asarray(records.time, np.float64), np.asarray(records.positions, np.float64), records.masses
 
 
 def _columns(masses, wanted, what):
