@@ -4,6 +4,7 @@
 ``physplan check SCENARIO``: validate a scenario and describe its world;
 ``physplan tune SCENARIO``: move the target placements until the vehicle passes;
 ``physplan render SCENARIO --out FILE``: draw the world and its rollouts;
+``physplan replay SCENARIO --out DIR``: the rollouts in 3-D in a browser (:mod:`planning.replay_cli`);
 ``physplan haptics analyze | teleop | tune-gains``: the force-feedback device
 (:mod:`planning.haptics_cli`); ``physplan cache info | clear``: the compiled programs;
 ``physplan --version``: physplan's version with jax's and jaxlib's.
@@ -265,9 +266,10 @@ def build_parser():
     ca = sub.add_parser("cache", help="the folder of compiled programs: info or clear")
     ca.add_argument("action", choices=["info", "clear"])
     ca.set_defaults(func=cmd_cache, no_cache=True)
-    from planning import haptics_cli
+    from planning import haptics_cli, replay_cli
 
     haptics_cli.add_parser(sub)
+    replay_cli.add_parser(sub)
     for name, command in sub.choices.items():
         if name != "cache":
             _cache_option(command)
