@@ -155,7 +155,10 @@ class Scene:
         span = max(box[2] - box[0], box[3] - box[1])
         if world.terrain is not None:
             vertices, faces = _terrain_mesh(world)
-            scene.add_mesh_simple("/world/terrain", vertices, faces, color=(168, 150, 110), flat_shading=False)
+            scene.add_mesh_simple("/world/terrain", vertices, faces, color=(150, 160, 110), flat_shading=True)
+            # a low sun from the south-west, over a dimmer sky, so that the relief shows
+            scene.configure_environment_map(environment_intensity=0.4)
+            scene.add_light_directional("/world/sun", intensity=2.0, wxyz=(0.88, 0.28, -0.38, 0.0))
         else:
             scene.add_grid("/world/ground", width=span, height=span, position=(*centre, 0.0), cell_size=0.5)
         ch = s.channel
