@@ -55,7 +55,7 @@ import numpy as np
 from mass_net.files import write_atomic
 from planning import targets as targets_lib
 from planning.evaluate import concat_records
-from planning.replay_scene import TERRAIN_CELLS, Scene, outcome_colour, vehicle_links
+from planning.replay_scene import TERRAIN_CELLS, Plans, draw_world, outcome_colour, vehicle_links
 
 __all__ = [
     "DEFAULT_FPS",
@@ -281,10 +281,11 @@ def estimate_bytes(world, n_plans, n_frames) -> int:
 def _record(replay) -> bytes:
     with _server() as server:
         serializer = server.get_scene_serializer()
-        scene = Scene(server, replay)
+        draw_world(server, replay.world, replay.placements)
+        plans = Plans(server, replay)
         for f in range(1, replay.n_frames):
             serializer.insert_sleep(float(replay.time[f] - replay.time[f - 1]))
-            scene.show(f)
+            plans.show(f)
         return serializer.serialize()
 
 
@@ -382,12 +383,66 @@ def notebook_html(folder, *, height=500) -> str:
 
 
 class Live:
-    """A replay served by a viser server on 127.0.0.1 (:func:`serve`): its ``url``; :meth:`stop` ends it."""
+    """A live viser server on 127.0.0.1 showing a world and, by :meth:`show`, a replay of its plans, played in a
+    loop: a time slider, play/pause and a toggle per plan in its panel. ``url`` is its address."""
 
-    def __init__(self, server, stop):
-        self.server = server
-        self.url = f"http://127.0.0.1:{server.get_port()}"
-        self._stop = stop
+    def __init__(self, world, *, port=8080, placements=None):
+        import viser
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+        self.url = f"http://127.0.0.1:{self.server.get_port()}"
+        draw_world(self.server, world, placements)
+        gui = self.server.gui
+        self._status = gui.add_markdown("waiting for the first plans")
+        self._slider = gui.add_slider("time (s)", 0.0, 1.0, 0.01, 0.0)
+        self._playing = gui.add_checkbox("play", True)
+        self._lock = threading.RLock()
+        self._plans = None
+        self._boxes = []
+        self._step = 0.1
+        self._stop = threading.Event()
+
+        @self._slider.on_update
+        def _(_):
+            with self._lock:
+                if self._plans is not None:
+                    time = self._plans.replay.time
+                    f = np.searchsorted(time, self._slider.value - 0.5 * self._step)
+                    self._plans.show(int(np.clip(f, 0, len(time) - 1)))
+
+        threading.Thread(target=self._play, daemon=True).start()
+
+    def _play(self):
+        while not self._stop.wait(self._step):  # the frames at simulated speed
+            with self._lock:
+                if self._plans is None or not self._playing.value or self._plans.replay.n_frames < 2:
+                    continue
+                time = self._plans.replay.time
+                self._slider.value = float(time[(self._plans.frame + 1) % len(time)])
+
+    def show(self, replay, *, status=None) -> None:
+        """Show ``replay``'s plans in place of the previous ones (``status``: a line above the controls)."""
+        with self._lock:
+            if self._plans is not None:
+                self._plans.remove()
+            for box in self._boxes:
+                box.remove()
+            self._plans = Plans(self.server, replay)
+            self._step = float(replay.time[1] - replay.time[0]) if replay.n_frames > 1 else 0.1
+            self._slider.max = max(float(replay.time[-1]), self._step)
+            self._slider.step = self._step
+            self._boxes = []
+            for p in range(replay.n_plans):
+                box = self.server.gui.add_checkbox(replay.labels[p], True)
+
+                @box.on_update
+                def _(_, p=p, box=box):
+                    self._plans.set_visible(p, box.value)
+
+                self._boxes.append(box)
+            n_pass = "" if replay.success is None else f", {int(np.sum(replay.success))} passing"
+            self._status.content = status or f"{replay.n_plans} plans{n_pass}"
 
     def wait(self) -> None:
         """Block until :meth:`stop` (or an interrupt)."""
@@ -401,41 +456,12 @@ class Live:
 
 
 def serve(replay, *, port=8080, block=True):
-    """Show ``replay`` from a live viser server on 127.0.0.1: a time slider, play/pause, a toggle per plan.
+    """Show ``replay`` from a live viser server on 127.0.0.1 (:class:`Live`).
 
     Plays until interrupted when ``block``; otherwise returns the :class:`Live` server at once.
     """
-    import viser
-
-    with contextlib.redirect_stdout(io.StringIO()):
-        server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
-    scene = Scene(server, replay)
-    last = replay.n_frames - 1
-    step = float(replay.time[1] - replay.time[0]) if last else 1.0
-    slider = server.gui.add_slider("time (s)", 0.0, max(float(replay.time[-1]), step), step, 0.0)
-    playing = server.gui.add_checkbox("play", True)
-    for p in range(replay.n_plans):
-        box = server.gui.add_checkbox(replay.labels[p], True)
-
-        @box.on_update
-        def _(_, p=p, box=box):
-            for handle in (scene.balls[p], scene.bars[p], scene.targets[p]):
-                if handle is not None:
-                    handle.visible = box.value
-
-    @slider.on_update
-    def _(_):
-        scene.show(int(np.clip(np.searchsorted(replay.time, slider.value - 0.5 * step), 0, last)))
-
-    stop = threading.Event()
-
-    def play():
-        while not stop.wait(step):  # the frames at simulated speed
-            if playing.value and last:
-                slider.value = float(replay.time[(scene.frame + 1) % (last + 1)])
-
-    threading.Thread(target=play, daemon=True).start()
-    live = Live(server, stop)
+    live = Live(replay.world, port=port, placements=replay.placements)
+    live.show(replay)
     if not block:
         return live
     try:

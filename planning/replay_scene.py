@@ -10,7 +10,8 @@ tolerance rings. Under ``/plans``, one node per plan (:meth:`Replay.node
 wheels and hull balls; a mass of radius 0 as a small dot), its links (the
 network's two-ended links between its masses) as segments, its target
 placements as spheres, the active one large; all in the plan's outcome
-colour (:func:`outcome_colour`). :meth:`Scene.show` moves every plan to a frame.
+colour (:func:`outcome_colour`). :func:`draw_world` draws the world, :class:`Plans` the plans, and
+:meth:`Plans.show` moves them to a frame.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from planning import map_layers
 from planning.obstacles import polyline_distance_np
 
-__all__ = ["TERRAIN_CELLS", "Scene", "outcome_colour", "vehicle_links"]
+__all__ = ["TERRAIN_CELLS", "Plans", "draw_world", "outcome_colour", "vehicle_links"]
 
 TERRAIN_CELLS = 120  # terrain mesh cells along the long side
 _PASS, _FAIL, _UNKNOWN = (26, 150, 65), (215, 25, 28), (74, 111, 165)
@@ -101,8 +102,56 @@ def _xyz(a):
     return np.nan_to_num(a).astype(np.float32)
 
 
-class Scene:
-    """The scene of a replay on a viser server, and :meth:`show` to move every plan to a frame."""
+def draw_world(server, world, placements=None):
+    """The world on ``server`` (under ``/world``), and the initial camera over it and ``placements``
+    ``(k, n_subgoals, 2)`` (m, the world's frame, or ``None``)."""
+    scene, s = server.scene, world.scenario
+    box = map_layers.extent(world, placements, np.asarray(world.start)[:, :2])
+    centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
+    span = max(box[2] - box[0], box[3] - box[1])
+    if world.terrain is not None:
+        vertices, faces = _terrain_mesh(world)
+        scene.add_mesh_simple("/world/terrain", vertices, faces, color=(150, 160, 110), flat_shading=True)
+        # a low sun from the south-west, over a dimmer sky, so that the relief shows
+        scene.configure_environment_map(environment_intensity=0.4)
+        scene.add_light_directional("/world/sun", intensity=2.0, wxyz=(0.88, 0.28, -0.38, 0.0))
+    else:
+        scene.add_grid("/world/ground", width=span, height=span, position=(*centre, 0.0), cell_size=0.5)
+    ch = s.channel
+    hw, sd = float(ch.half_width), float(world.obstacles.safety_distance)
+    scene.add_line_segments(
+        "/world/channel/centerline", _polyline_segments(world, [ch.centerline]), (44, 74, 110), thickness=0.02
+    )
+    import contourpy
+
+    step = span / 400
+    xs = np.arange(box[0], box[2] + step, step)
+    ys = np.arange(box[1], box[3] + step, step)
+    d = polyline_distance_np(np.stack(np.meshgrid(xs, ys), axis=-1), ch.centerline)
+    contours = contourpy.contour_generator(xs, ys, d)
+    border = _polyline_segments(world, contours.lines(hw))
+    scene.add_line_segments("/world/channel/border", border, (44, 74, 110), thickness=0.05)
+    if 0 < sd < hw:
+        inner = _polyline_segments(world, contours.lines(hw - sd))
+        scene.add_line_segments("/world/channel/safety_margin", inner, (230, 160, 60), thickness=0.02)
+    obs = world.obstacles
+    for i in np.flatnonzero(obs.real):
+        c, r = obs.centers[i], float(obs.radii[i])
+        z = float(_ground(world, c[0], c[1]))
+        scene.add_icosphere(f"/world/obstacles/{i}", r, (110, 110, 110), position=(c[0], c[1], z))
+        scene.add_icosphere(
+            f"/world/obstacles/{i}_safety", r + sd, (110, 110, 110), opacity=0.25, position=(c[0], c[1], z)
+        )
+    for i, goal in enumerate(s.subgoals):
+        ring = _polyline_segments(world, [_ring(goal.position, goal.tolerance)])
+        scene.add_line_segments(f"/world/subgoals/{i + 1}", ring, (31, 59, 115), thickness=0.04)
+    server.initial_camera.look_at = (*centre, 0.0)
+    server.initial_camera.position = (centre[0] - 0.35 * span, centre[1] - 0.55 * span, 0.45 * span)
+    server.initial_camera.up = (0.0, 0.0, 1.0)
+
+
+class Plans:
+    """The plans of a replay on a viser server (under ``/plans``); :meth:`show` moves every plan to a frame."""
 
     def __init__(self, server, replay):
         self.replay = replay
@@ -112,7 +161,6 @@ class Scene:
         self.active = replay.active()
         radii = np.asarray(world.net.params.radius, np.float64)[np.asarray(replay.masses)]
         self.scales = np.where(radii > 0, radii, _DOT).astype(np.float32)
-        self._static(server, world)
         vertices, faces = _unit_sphere()
         quat = np.tile(np.float32([1, 0, 0, 0]), (len(replay.masses), 1))
         self.balls, self.bars, self.targets = [], [], []
@@ -148,51 +196,6 @@ class Scene:
         n = self.replay.placements.shape[1]
         return np.where(np.arange(n) == self.active[p, f], 0.18, 0.08).astype(np.float32)
 
-    def _static(self, server, world):
-        scene, s = server.scene, world.scenario
-        box = map_layers.extent(world, self.replay.placements, np.asarray(world.start)[:, :2])
-        centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
-        span = max(box[2] - box[0], box[3] - box[1])
-        if world.terrain is not None:
-            vertices, faces = _terrain_mesh(world)
-            scene.add_mesh_simple("/world/terrain", vertices, faces, color=(150, 160, 110), flat_shading=True)
-            # a low sun from the south-west, over a dimmer sky, so that the relief shows
-            scene.configure_environment_map(environment_intensity=0.4)
-            scene.add_light_directional("/world/sun", intensity=2.0, wxyz=(0.88, 0.28, -0.38, 0.0))
-        else:
-            scene.add_grid("/world/ground", width=span, height=span, position=(*centre, 0.0), cell_size=0.5)
-        ch = s.channel
-        hw, sd = float(ch.half_width), float(world.obstacles.safety_distance)
-        scene.add_line_segments(
-            "/world/channel/centerline", _polyline_segments(world, [ch.centerline]), (44, 74, 110), thickness=0.02
-        )
-        import contourpy
-
-        step = span / 400
-        xs = np.arange(box[0], box[2] + step, step)
-        ys = np.arange(box[1], box[3] + step, step)
-        d = polyline_distance_np(np.stack(np.meshgrid(xs, ys), axis=-1), ch.centerline)
-        contours = contourpy.contour_generator(xs, ys, d)
-        border = _polyline_segments(world, contours.lines(hw))
-        scene.add_line_segments("/world/channel/border", border, (44, 74, 110), thickness=0.05)
-        if 0 < sd < hw:
-            inner = _polyline_segments(world, contours.lines(hw - sd))
-            scene.add_line_segments("/world/channel/safety_margin", inner, (230, 160, 60), thickness=0.02)
-        obs = world.obstacles
-        for i in np.flatnonzero(obs.real):
-            c, r = obs.centers[i], float(obs.radii[i])
-            z = float(_ground(world, c[0], c[1]))
-            scene.add_icosphere(f"/world/obstacles/{i}", r, (110, 110, 110), position=(c[0], c[1], z))
-            scene.add_icosphere(
-                f"/world/obstacles/{i}_safety", r + sd, (110, 110, 110), opacity=0.25, position=(c[0], c[1], z)
-            )
-        for i, goal in enumerate(s.subgoals):
-            ring = _polyline_segments(world, [_ring(goal.position, goal.tolerance)])
-            scene.add_line_segments(f"/world/subgoals/{i + 1}", ring, (31, 59, 115), thickness=0.04)
-        server.initial_camera.look_at = (*centre, 0.0)
-        server.initial_camera.position = (centre[0] - 0.35 * span, centre[1] - 0.55 * span, 0.45 * span)
-        server.initial_camera.up = (0.0, 0.0, 1.0)
-
     def show(self, f):
         """Every plan at frame ``f``: a message per moved node (the targets' only when the active one changes)."""
         for p in range(self.replay.n_plans):
@@ -203,3 +206,16 @@ class Scene:
             if self.targets[p] is not None and self.active[p, f] != self.active[p, self.frame]:
                 self.targets[p].batched_scales = self._target_scales(p, f)
         self.frame = f
+
+    def set_visible(self, p, visible) -> None:
+        """Show or hide plan ``p``."""
+        for handle in (self.balls[p], self.bars[p], self.targets[p]):
+            if handle is not None:
+                handle.visible = bool(visible)
+
+    def remove(self) -> None:
+        """Take every plan off the scene."""
+        for handles in (self.balls, self.bars, self.targets):
+            for handle in handles:
+                if handle is not None:
+                    handle.remove()
