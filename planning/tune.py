@@ -286,6 +286,7 @@ class _Tracker:
             "best_success_probability": -self.best[1],
             "rollouts": self.rollouts,
             "best_loss": self.best[2],
+            "best_placement": self.best[3].tolist(),
         }
         self.history.append(entry)
         if self.progress is not None:
