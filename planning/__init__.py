@@ -9,7 +9,8 @@ rolls out thousands of target placements at once and
 by gradient (or CEM, random search) until the vehicle passes;
 :mod:`planning.teleop` lets a (simulated) operator drive a target through
 the force-feedback device (:mod:`haptics`);
-:mod:`planning.render` draws worlds and rollouts; ``physplan``
+:mod:`planning.render` draws worlds and rollouts, :mod:`planning.replay` shows
+them in 3-D in a browser; ``physplan``
 (:mod:`planning.cli`) is the command line.
 """
 

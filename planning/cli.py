@@ -33,6 +33,7 @@ import sys
 import numpy as np
 
 from mass_net.files import write_atomic
+from planning import replay_cli
 from planning.cli_support import (
     DEFAULT_SCENARIO,
     EXIT_BAD_INPUT,
@@ -97,6 +98,31 @@ def cmd_render(args):
     return EXIT_OK
 
 
+def _live_tune(args, scn, path, budget):
+    """With ``--live``: the :class:`~planning.replay_cli.LiveView` and a progress callback that shows the best
+    placement so far and its nominal rollout whenever it changes; ``(None, None)`` without."""
+    if args.live is None:
+        return None, None
+    from planning.evaluate import Evaluator
+
+    world = make_world(scn, path, budget)
+    view = replay_cli.LiveView(world, args.live)
+    ev = Evaluator(world, batch_size=1, record_every=0.1)
+    shown = []
+
+    def show(entry):
+        best = entry["best_placement"]
+        if shown and shown[-1] == best:
+            return
+        shown.append(best)
+        metrics, records = ev.chunk(np.asarray([best]))
+        world_kind = "; its rollout in the nominal world" if args.ensemble else ""
+        status = f"iteration {entry['iter']}: the best placement so far (loss {entry['best_loss']:.4g}){world_kind}"
+        view.show(records, metrics, 0, status=status)
+
+    return view, show
+
+
 def cmd_tune(args):
     from tqdm import tqdm
 
@@ -116,8 +142,11 @@ def cmd_tune(args):
         initial = load_placements(args.initial, scn.placements.shape[0])[0]
     iters = args.iters or scn.tune.iters
     bar = tqdm(total=iters, unit="iter", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
+    live, show_best = _live_tune(args, scn, path, budget)
 
     def progress(entry):
+        if show_best is not None:
+            show_best(entry)
         best = entry["best_success_probability"]
         shown = f"P={best:.2f}" if args.ensemble else ("yes" if best >= 1.0 else "no")
         iterate = f"{entry['success_rate']:.2f}"
@@ -143,6 +172,8 @@ def cmd_tune(args):
     except ValueError as err:
         raise BadInput(f"{path}: {err}") from None
     bar.close()
+    if live is not None:
+        live.close()
     report = result.report()
     if args.report:
         write_atomic(args.report, json.dumps(json_clean(report), indent=1))
@@ -225,6 +256,7 @@ def build_parser():
         "a plan succeeds when it passes in at least this share of the worlds",
     )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    replay_cli.add_live_option(ev, "each chunk's rollouts (up to 16 plans)")
     add_memory_option(ev)
     ev.set_defaults(func=cmd_evaluate)
     ck = sub.add_parser("check", help="validate a scenario and describe its world")
@@ -254,6 +286,7 @@ def build_parser():
         "the success probability an iterate needs to succeed",
     )
     tn.add_argument("--quiet", action="store_true", help="no progress bar")
+    replay_cli.add_live_option(tn, "the best placement so far and its rollout")
     add_memory_option(tn)
     tn.set_defaults(func=cmd_tune)
     rd = sub.add_parser("render", help="draw the world and its rollouts (PNG, GIF or MP4)")
@@ -266,7 +299,7 @@ def build_parser():
     ca = sub.add_parser("cache", help="the folder of compiled programs: info or clear")
     ca.add_argument("action", choices=["info", "clear"])
     ca.set_defaults(func=cmd_cache, no_cache=True)
-    from planning import haptics_cli, replay_cli
+    from planning import haptics_cli
 
     haptics_cli.add_parser(sub)
     replay_cli.add_parser(sub)

@@ -152,10 +152,11 @@ def cmd_evaluate(args):
     if args.record_every is not None and not args.record_every > 0:
         raise BadInput(f"--record-every must be positive, got {args.record_every}")
     check_ensemble_options(args, scn, path)
-    if args.ensemble is not None and args.trajectories:
-        raise BadInput("--trajectories records nominal rollouts only; drop --ensemble to record them")
-    record_every = args.record_every if args.trajectories else None
-    if args.trajectories and record_every is None:
+    recorded = bool(args.trajectories) or args.live is not None
+    if args.ensemble is not None and recorded:
+        raise BadInput("--trajectories and --live record nominal rollouts only; drop --ensemble to record them")
+    record_every = args.record_every if recorded else None
+    if recorded and record_every is None:
         record_every = 0.1
     world = make_world(scn, path, budget)
     ensemble = _ensemble_of(args, world, path)
@@ -196,6 +197,11 @@ def cmd_evaluate(args):
         for stale in parts.glob("chunk_*.npz"):
             if int(stale.stem.split("_")[1]) >= len(plans):
                 stale.unlink()
+    live = None
+    if args.live is not None:
+        from planning.replay_cli import LiveView
+
+        live = LiveView(world, args.live)
     t0 = time.perf_counter()
     bar = tqdm(total=n, initial=len(plans), unit="plan", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
 
@@ -225,9 +231,13 @@ def cmd_evaluate(args):
             write_atomic(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
         if out is not None:
             write_atomic(out, json.dumps(json_clean(document(False)), indent=1))
+        if live is not None:
+            live.show(records, metrics, lo, status=f"plans {lo} to {lo + len(metrics) - 1} of {n}")
         bar.set_postfix(success=f"{summarize_plans(plans)['success_rate']:.2f}")
         bar.update(len(metrics))
     bar.close()
+    if live is not None:
+        live.close()
     wall = time.perf_counter() - t0
     result = document(True)
     if out is not None:

@@ -9,15 +9,9 @@ picks the plans worth seeing from a results list (best: passing plans by
 shortest ``time_to_goal``; worst: failing plans by largest
 ``final_distance``).
 
-The scene (viser 1.x, ``viser.ViserServer``'s scene API, m, z up, the world's
-local frame): the terrain as a mesh (a grid of the surface's heights; a flat
-grid in 2-D), the channel's centerline and borders (and the inner edge of its
-safety margin), the real obstacles and their safety distance (translucent), the
-subgoals (tolerance rings), and under ``/plans`` one node per plan, named by its
-index and outcome: its masses as spheres of their radius (wheels and hull
-balls; radius-0 masses as small dots), its links as segments, its target
-placements as spheres (the active one large), all in the plan's outcome colour
-(green pass, red fail, blue unknown).
+The scene (viser 1.x's scene API) is :mod:`planning.replay_scene`'s: the world
+under ``/world``, one node per plan under ``/plans``, named by its index and
+outcome, in the plan's outcome colour.
 
 :func:`write` records the scene frame by frame with viser's scene serializer
 (``ViserServer.get_scene_serializer()``: each frame's updates, then
@@ -28,9 +22,11 @@ recording by itself and lists the plans in a legend. Any static file server
 shows it (``python -m http.server`` in the folder); no Python or network is
 needed beyond that. The client's playback bar gives play/pause, a time slider
 and the speed; its scene tree (the button at the bar's right) toggles each plan.
-:func:`serve` shows the same scene from a live viser server on 127.0.0.1, with
-the time, play and per-plan toggles in its GUI; :func:`notebook_html` embeds a
-written folder in one HTML document for a Jupyter cell.
+:class:`Live` shows the same scene from a live viser server on 127.0.0.1, with
+the time, play and per-plan toggles in its GUI, and replaces its plans as new
+ones come (``evaluate --live``, ``tune --live``); :func:`serve` is one replay
+on it; :func:`notebook_html` embeds a written folder in one HTML document for a
+Jupyter cell.
 
 The active target is recomputed from the recorded frames with the exact
 switching law (:func:`planning.targets.advance_progress`), so it switches at

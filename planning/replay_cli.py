@@ -31,7 +31,9 @@ from planning.cli_support import (
     scenario_path,
 )
 
-__all__ = ["add_parser", "cmd_replay"]
+__all__ = ["LiveView", "add_live_option", "add_parser", "cmd_replay"]
+
+_LIVE_PLANS = 16  # plans of a chunk shown live: a browser draws a few dozen vehicles smoothly
 
 
 def _results(path, scn):
@@ -175,6 +177,52 @@ def cmd_replay(args):
         finally:
             live.stop()
     return EXIT_OK
+
+
+def add_live_option(parser, what):
+    """``--live [PORT]``: serve ``what`` in 3-D from a viser server on 127.0.0.1 while the command runs."""
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        type=int,
+        const=8080,
+        metavar="PORT",
+        help=f"serve {what} in 3-D on 127.0.0.1 while it runs (default port 8080; needs the [replay] extra)",
+    )
+
+
+class LiveView:
+    """What ``--live`` shows: the world on a :class:`planning.replay.Live` server, then plans as they come."""
+
+    def __init__(self, world, port):
+        try:
+            from planning import replay
+        except ImportError as err:
+            raise BadInput(f"--live needs viser: pip install -e '.[replay]' ({err})") from None
+        self.world = world
+        self.live = replay.Live(world, port=port)
+        print(f"live view at {self.live.url}", flush=True)
+
+    def show(self, records, metrics, first, *, status):
+        """Show up to 16 plans of a chunk: their ``records``, ``metrics``, the index of the first."""
+        from planning import replay
+        from planning.evaluate import PlanRecords
+
+        k = min(len(metrics), _LIVE_PLANS)
+        shown = PlanRecords(records.time, records.positions[:k], records.masses, records.origin)
+        self.live.show(
+            replay.from_records(
+                self.world,
+                shown,
+                success=[m["success"] for m in metrics[:k]],
+                placements=[m["placement"] for m in metrics[:k]],
+                labels=[f"plan {first + i}" for i in range(k)],
+            ),
+            status=status,
+        )
+
+    def close(self):
+        self.live.stop()
 
 
 def add_parser(sub):

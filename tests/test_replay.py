@@ -259,3 +259,43 @@ def test_a_headless_browser_plays_the_replay(rover):
     changed = np.any(first != last, axis=-1).mean()
     assert changed > 0.001, f"the last frame looks like t = 0 ({changed:.4%} of the pixels differ)"
     assert time.perf_counter() - t0 < 60
+
+
+@pytest.fixture
+def shown_live(monkeypatch):
+    """Every replay a :class:`planning.replay.Live` shows, with its page fetched from the live server meanwhile."""
+    calls = []
+    original = replay.Live.show
+
+    def spy(self, shown, *, status=None):
+        original(self, shown, status=status)
+        with urllib.request.urlopen(self.url, timeout=10) as answer:
+            calls.append((shown, status, answer.status))
+
+    monkeypatch.setattr(replay.Live, "show", spy)
+    return calls
+
+
+def test_evaluate_live_shows_every_chunk(rover_file, tmp_path, capsys, shown_live):
+    out = tmp_path / "r.json"
+    argv = ["evaluate", str(rover_file), "--sample", "3", "--batch-size", "2", "--live", "0", "--out", str(out)]
+    assert cli.main([*argv, "--quiet"]) == 0
+    assert "live view at http://127.0.0.1:" in capsys.readouterr().out
+    assert [(s.n_plans, status, code) for s, status, code in shown_live] == [
+        (2, "plans 0 to 1 of 3", 200),
+        (1, "plans 2 to 2 of 3", 200),
+    ]
+    plans = json.loads(out.read_text())["plans"]
+    assert shown_live[1][0].labels == ("plan 2",)
+    np.testing.assert_allclose(shown_live[1][0].placements[0], plans[2]["placement"])
+    assert [bool(s) for s in shown_live[0][0].success] == [p["success"] for p in plans[:2]]
+
+
+def test_tune_live_shows_the_best_placement(rover_file, tmp_path, capsys, shown_live):
+    report = tmp_path / "report.json"
+    argv = ["tune", str(rover_file), "--method", "random", "--starts", "2", "--iters", "2", "--live", "0"]
+    assert cli.main([*argv, "--report", str(report), "--quiet"]) == 0
+    best = json.loads(report.read_text())["best_placement"]
+    assert shown_live and all(s.n_plans == 1 and code == 200 for s, _, code in shown_live)
+    np.testing.assert_allclose(shown_live[-1][0].placements[0], best)
+    assert shown_live[-1][1].startswith("iteration ")
