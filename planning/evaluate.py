@@ -31,11 +31,19 @@ from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
 from planning.metrics import Monitor, mean_rows
 
-__all__ = ["Evaluator", "PlanRecords", "clear_programs", "compiled_run", "concat_records", "rollout_plans"]
+__all__ = [
+    "Evaluator",
+    "PlanRecords",
+    "active_target",
+    "clear_programs",
+    "compiled_run",
+    "concat_records",
+    "rollout_plans",
+]
 
 
 class PlanRecords:
-    """Recorded vehicle positions of a batch of plans.
+    """Recorded vehicle positions of a batch of plans, and the target pulling each.
 
     Attributes:
       time: ``(n_records,)`` s.
@@ -43,13 +51,21 @@ class PlanRecords:
         world's frame (:attr:`~planning.world.World.origin` from the file's; see :meth:`in_file_frame`).
       masses: indices of those masses in the network.
       origin: ``(2,)`` or ``(3,)`` m, the world's local origin in the file's frame (zero near the file's origin).
+      active: ``(batch, n_records)`` int32, the index of the active target at each record (:func:`active_target`),
+        or ``None`` when not recorded.
     """
 
-    def __init__(self, time, positions, masses, origin=(0.0, 0.0)):
+    def __init__(self, time, positions, masses, origin=(0.0, 0.0), active=None):
         self.time = np.asarray(time)
         self.positions = np.asarray(positions)
         self.masses = np.asarray(masses)
         self.origin = np.asarray(origin, np.float64)
+        self.active = None if active is None else np.asarray(active, np.int32)
+
+    def head(self, k) -> PlanRecords:
+        """The records of the first ``k`` plans."""
+        active = None if self.active is None else self.active[:k]
+        return PlanRecords(self.time, self.positions[:k], self.masses, self.origin, active)
 
     def in_file_frame(self) -> np.ndarray:
         """``positions`` in the scenario file's coordinates (float64)."""
@@ -84,7 +100,19 @@ def concat_records(records):
     if len(records) == 1:
         return first
     positions = np.concatenate([r.positions for r in records])
-    return PlanRecords(first.time, positions, first.masses, first.origin)
+    active = None
+    if all(r.active is not None for r in records):
+        active = np.concatenate([r.active for r in records])
+    return PlanRecords(first.time, positions, first.masses, first.origin, active)
+
+
+def active_target(q):
+    """The index of the target pulling each plan, ``(*batch)`` int32, from the progress ``q``
+    ``(n_subgoals, *batch)``: the first subgoal not yet reached (``q >= 0.5`` counts as reached, as
+    :class:`~planning.metrics.Monitor` counts them), the last once all are reached (where
+    :func:`~planning.targets.mixture` keeps its pull)."""
+    reached = jnp.sum((q >= 0.5).astype(jnp.int32), axis=0)
+    return jnp.minimum(reached, q.shape[0] - 1).astype(jnp.int32)
 
 
 def _pull_external(world, law, placements_k, weights, x, v):
@@ -122,7 +150,8 @@ def rollout_plans(
 
     Returns:
       ``(state, acc, records)``: the final :class:`~mass_net.integrate.KernelState`, the metric
-      accumulators, and ``(n_records, dim, n_vehicle, batch)`` positions or ``None``.
+      accumulators, and ``(positions (n_records, dim, n_vehicle, batch), active (n_records, batch))``
+      (the vehicle's masses and the :func:`active_target` after each record's samples) or ``None``.
     """
     integ, law = world.integ, world.targets
     mon = Monitor(world)
@@ -157,7 +186,7 @@ def rollout_plans(
 
     def record(state, _):
         state = lax.scan(sample, state, None, length=record_every)[0]
-        return state, jnp.take(state[0].position, vehicle, axis=1)
+        return state, (jnp.take(state[0].position, vehicle, axis=1), active_target(state[1]["q"]))
 
     n_records = n_samples // record_every
     (carry, acc), recs = lax.scan(record, (carry, acc), None, length=n_records)
@@ -327,7 +356,7 @@ class Evaluator:
         state = 4 * w.net.n_masses * w.dim * item
         records = 0
         if self.record_every:
-            records = (self.n_samples // self.record_every) * len(w.vehicle.masses) * w.dim * item
+            records = (self.n_samples // self.record_every) * (len(w.vehicle.masses) * w.dim * item + 4)  # + active
         extra = 0 if self.ensemble is None else self.ensemble.memory_bytes()
         return self.lanes * (state + records + 64 * item) + extra
 
@@ -371,9 +400,10 @@ class Evaluator:
             m["placement"] = p.tolist()
         records = None
         if recs is not None:
-            pos = np.transpose(np.asarray(recs), (3, 0, 2, 1))[:k]  # (k, R, n_v, dim)
+            pos = np.transpose(np.asarray(recs[0]), (3, 0, 2, 1))[:k]  # (k, R, n_v, dim)
+            active = np.transpose(np.asarray(recs[1]))[:k]  # (k, R)
             times = (np.arange(pos.shape[1]) + 1) * self.record_every * self.sample_dt
-            records = PlanRecords(times, pos, self.world.vehicle.masses, self.world.origin)
+            records = PlanRecords(times, pos, self.world.vehicle.masses, self.world.origin, active)
         return metrics, records
 
     def evaluate(self, placements, *, progress=None):

@@ -227,7 +227,9 @@ def cmd_evaluate(args):
         if parts is not None:
             parts.mkdir(parents=True, exist_ok=True)
             buf = io.BytesIO()
-            np.savez(buf, positions=records.in_file_frame(), time=records.time, masses=records.masses)
+            np.savez(
+                buf, positions=records.in_file_frame(), time=records.time, masses=records.masses, active=records.active
+            )
             write_atomic(parts / f"chunk_{lo:08d}.npz", buf.getvalue())
         if out is not None:
             write_atomic(out, json.dumps(json_clean(document(False)), indent=1))
@@ -247,6 +249,10 @@ def cmd_evaluate(args):
     if parts is not None:
         chunks = sorted(parts.glob("chunk_*.npz"))
         loaded = [np.load(c) for c in chunks]
+        # chunks a resumed run wrote before records held the active target have none: then the file has none
+        active = {}
+        if all("active" in d.files for d in loaded):
+            active["active"] = np.concatenate([d["active"] for d in loaded])
         buf = io.BytesIO()
         np.savez_compressed(
             buf,
@@ -255,6 +261,7 @@ def cmd_evaluate(args):
             masses=loaded[0]["masses"],
             placements=placements,
             success=np.array([p["success"] for p in plans]),
+            **active,
         )
         write_atomic(args.trajectories, buf.getvalue())
         shutil.rmtree(parts)

@@ -28,10 +28,14 @@ ones come (``evaluate --live``, ``tune --live``); :func:`serve` is one replay
 on it; :func:`notebook_html` embeds a written folder in one HTML document for a
 Jupyter cell.
 
-The active target is recomputed from the recorded frames with the exact
-switching law (:func:`planning.targets.advance_progress`), so it switches at
-the first frame inside a subgoal's tolerance; a pass between two frames is
-missed.
+The active target at each frame is the one the records hold
+(:attr:`PlanRecords.active <planning.evaluate.PlanRecords.active>`, the
+``active`` key of a ``--trajectories`` file): the evaluator's own, taken
+after every sample, so a subgoal passed between two frames still switches
+it. A file written before records held it has no ``active`` key; its active
+target is then recomputed from the frames with the exact switching law
+(:func:`planning.targets.advance_progress`), which switches at the first
+frame inside a subgoal's tolerance and misses a pass between two frames.
 """
 
 from __future__ import annotations
@@ -88,6 +92,8 @@ class Replay:
       success: ``(n_plans,)`` bool, or ``None`` when the outcomes are unknown.
       labels: ``n_plans`` names (``plan 17``), shown in the scene tree and the legend.
       placements: ``(n_plans, n_subgoals, 2)`` m in the world's frame, or ``None``.
+      recorded_active: ``(n_plans, n_frames)`` int, the recorded index of the active target at each frame, or
+        ``None`` (records without it): :meth:`active` recomputes it then.
     """
 
     world: object
@@ -97,6 +103,7 @@ class Replay:
     success: np.ndarray | None
     labels: tuple
     placements: np.ndarray | None
+    recorded_active: np.ndarray | None = None
 
     @property
     def n_plans(self) -> int:
@@ -112,7 +119,15 @@ class Replay:
         return f"/plans/{self.labels[p].replace(' ', '_')}{outcome}"
 
     def active(self) -> np.ndarray:
-        """``(n_plans, n_frames)`` int: the target each plan is pulled towards at each frame (exact switching)."""
+        """``(n_plans, n_frames)`` int: the target each plan is pulled towards at each frame, as recorded
+        (:attr:`recorded_active`), else :meth:`recomputed_active`."""
+        if self.recorded_active is not None:
+            return self.recorded_active
+        return self.recomputed_active()
+
+    def recomputed_active(self) -> np.ndarray:
+        """``(n_plans, n_frames)`` int: the active target recomputed from the frames (exact switching; a subgoal
+        passed between two frames is missed)."""
         law = self.world.targets
         ref_cols = _columns(self.masses, self.world.vehicle.reference)
         dtype = np.dtype(self.world.dtype)
@@ -139,13 +154,19 @@ def _every(time, fps):
     return np.arange(0, time.shape[0], stride)
 
 
-def _with_start(world, time, positions, masses, fps):
-    """Frame 0 is the start pose (t = 0), then the records at most ``fps`` per second."""
+def _with_start(world, time, positions, masses, fps, active=None):
+    """Frame 0 is the start pose (t = 0, the first target active), then the records at most ``fps`` per second:
+    ``(time, positions, active)`` (``active`` ``None`` when not recorded)."""
     keep = _every(time, fps)
     start = np.asarray(world.start, np.float64)[np.asarray(masses)]
     k = positions.shape[0]
     positions = np.concatenate([np.broadcast_to(start, (k, 1, *start.shape)), positions[:, keep]], axis=1)
-    return np.concatenate([[0.0], np.asarray(time, np.float64)[keep]]), positions
+    if active is not None:
+        active = np.asarray(active, np.int64)
+        if active.shape != (k, time.shape[0]):
+            raise ValueError(f"active: expected shape ({k}, {time.shape[0]}), found {active.shape}")
+        active = np.concatenate([np.zeros((k, 1), np.int64), active[:, keep]], axis=1)
+    return np.concatenate([[0.0], np.asarray(time, np.float64)[keep]]), positions, active
 
 
 def from_records(world, records, *, success=None, placements=None, labels=None, fps=None) -> Replay:
@@ -162,11 +183,13 @@ def from_records(world, records, *, success=None, placements=None, labels=None, 
     rec = concat_records(records)
     if rec is None:
         raise ValueError("a replay needs records: Evaluator(world, record_every=...)")
-    time, positions = _with_start(world, rec.time, np.asarray(rec.positions, np.float64), rec.masses, fps)
-    return _replay(world, time, positions, rec.masses, success, placements, labels)
+    time, positions, active = _with_start(
+        world, rec.time, np.asarray(rec.positions, np.float64), rec.masses, fps, rec.active
+    )
+    return _replay(world, time, positions, rec.masses, success, placements, labels, active)
 
 
-def _replay(world, time, positions, masses, success, placements, labels):
+def _replay(world, time, positions, masses, success, placements, labels, active):
     k = positions.shape[0]
     if labels is None:
         labels = [f"plan {i}" for i in range(k)]
@@ -181,11 +204,16 @@ def _replay(world, time, positions, masses, success, placements, labels):
         n_sub = len(world.scenario.subgoals)
         if placements.shape != (k, n_sub, 2):
             raise ValueError(f"placements: expected shape ({k}, {n_sub}, 2), found {placements.shape}")
-    return Replay(world, time, positions, np.asarray(masses), success, tuple(labels), placements)
+    if active is not None and np.any((active < 0) | (active >= len(world.scenario.subgoals))):
+        raise ValueError(f"active: target indices outside 0..{len(world.scenario.subgoals) - 1}")
+    return Replay(world, time, positions, np.asarray(masses), success, tuple(labels), placements, active)
 
 
 def from_trajectories(world, path, *, fps=None) -> Replay:
     """A replay of the file ``physplan evaluate --trajectories`` wrote (its own rate; at most ``fps``).
+
+    Its ``active`` key gives the active target per frame; a file without it (written before records held it)
+    has the active target recomputed from the frames (:meth:`Replay.recomputed_active`).
 
     Raises:
       ValueError: the file is not such a file, or its vehicle is not ``world``'s (the message names the key).
@@ -215,8 +243,13 @@ def from_trajectories(world, path, *, fps=None) -> Replay:
     shift = np.zeros(world.dim)
     origin = np.asarray(world.origin, np.float64)
     shift[: origin.size] = origin[: world.dim]
-    time, positions = _with_start(world, arrays["time"], positions - shift, masses, fps)
-    return _replay(world, time, positions, masses, arrays.get("success"), arrays.get("placements"), None)
+    try:
+        time, positions, active = _with_start(
+            world, arrays["time"], positions - shift, masses, fps, arrays.get("active")
+        )
+        return _replay(world, time, positions, masses, arrays.get("success"), arrays.get("placements"), None, active)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
 
 
 def choose(plans, *, best=None, worst=None):

@@ -206,10 +206,9 @@ class LiveView:
     def show(self, records, metrics, first, *, status):
         """Show up to 16 plans of a chunk: their ``records``, ``metrics``, the index of the first."""
         from planning import replay
-        from planning.evaluate import PlanRecords
 
         k = min(len(metrics), _LIVE_PLANS)
-        shown = PlanRecords(records.time, records.positions[:k], records.masses, records.origin)
+        shown = records.head(k)
         self.live.show(
             replay.from_records(
                 self.world,

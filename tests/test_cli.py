@@ -93,6 +93,7 @@ def test_evaluate_writes_json_csv_and_trajectories(tmp_path, capsys):
     assert len(rows) == 3 and "placement_1_y" in rows[0]
     with np.load(traj) as data:
         assert data["positions"].shape[:2] == (2, 10)  # 1 s recorded every 0.1 s
+        assert data["active"].shape == (2, 10) and data["active"].dtype == np.int32
         np.testing.assert_array_equal(data["success"], [p["success"] for p in doc["plans"]])
     assert not Path(str(traj) + ".parts").exists()
     assert "success rate" in capsys.readouterr().out
@@ -125,6 +126,7 @@ def test_interrupted_and_resumed_evaluate_equals_an_uninterrupted_one(tmp_path, 
     assert a["plans"] == b["plans"] and a["summary"] == b["summary"] and b["complete"]
     with np.load(tmp_path / "full.npz") as x, np.load(tmp_path / "part.npz") as y:
         np.testing.assert_array_equal(x["positions"], y["positions"])
+        np.testing.assert_array_equal(x["active"], y["active"])
     # resuming against other placements is refused, not mixed
     other = ["evaluate", str(scn_path), "--sample", "7", "--batch-size", "2", "--quiet", "--out", str(part)]
     assert cli.main([*other, "--resume"]) == 2

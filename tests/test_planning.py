@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from planning import obstacles, scenario, targets
-from planning.evaluate import Evaluator
+from planning.evaluate import Evaluator, rollout_plans
 from planning.world import WorldError, build_world
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -134,6 +136,72 @@ def test_records_follow_the_vehicle(corridor_world):
     ref = records.positions[0][:, ref_cols].mean(axis=1)
     steps = np.linalg.norm(np.diff(ref, axis=0), axis=1).sum()
     assert steps == pytest.approx(metrics[0]["path_length"], rel=0.05)  # coarser samples cut corners
+    assert records.active.shape == (1, 60) and records.active.dtype == np.int32
+    assert np.all(np.diff(records.active[0]) >= 0) and records.active[0, 0] == 0
+    assert metrics[0]["subgoals_reached"] == 2 and records.active[0, -1] == 1  # both reached: the last pulls on
+
+
+# a train down a straight channel past three small subgoals, each crossed in a fraction of a second
+LINE = """
+schema = 1
+name = "line-train"
+dim = 2
+
+[sim]
+dt = 0.001
+duration = 5.5
+
+[vehicle]
+kind = "train"
+start = [0.0, 0.0]
+heading = 0.0
+
+[channel]
+centerline = [[-8.0, 0.0], [12.0, 0.0]]
+half_width = 1.5
+
+[[subgoals]]
+position = [1.5, 0.0]
+tolerance = 0.2
+
+[[subgoals]]
+position = [3.0, 0.0]
+tolerance = 0.2
+
+[[subgoals]]
+position = [6.0, 0.0]
+tolerance = 0.2
+
+[targets]
+stiffness = 100.0
+max_force = 120.0
+damping = 20.0
+"""
+
+
+@pytest.fixture(scope="module")
+def line_world():
+    return build_world(scenario.loads(LINE))
+
+
+def test_records_hold_the_active_target_the_monitor_counts(line_world):
+    """At each record, the recorded target is the first subgoal not yet reached by then (the last once all are),
+    from the monitor's own reach samples; the evaluator's records and metrics agree."""
+    world = line_world
+    every = 5  # samples per record
+    ev = Evaluator(world, batch_size=1, record_every=every * world.scenario.sim.sample_steps * world.scenario.sim.dt)
+    run = jax.jit(functools.partial(rollout_plans, world, n_samples=ev.n_samples, record_every=every))
+    start = jnp.asarray(world.start[None], world.dtype)
+    placements = jnp.asarray(world.scenario.placements[None] - world.origin[:2], world.dtype)
+    _, acc, (_, active) = run(start, placements)
+    active, reach = np.asarray(active)[:, 0], np.asarray(acc["reach"])[:, 0]  # (R,), (n_subgoals,) sample indices
+    done = (np.arange(active.shape[0]) + 1) * every  # samples run at each record
+    reached = np.sum((reach[:, None] >= 0) & (reach[:, None] < done), axis=0)
+    np.testing.assert_array_equal(active, np.minimum(reached, 2))
+    assert set(active.tolist()) == {0, 1, 2}  # every switch happens within the run
+    (m,), records = ev.chunk(world.scenario.placements[None])
+    np.testing.assert_array_equal(records.active[0], active)
+    assert m["subgoals_reached"] == 3 == reached[-1] and np.all(np.diff(records.active[0]) >= 0)
 
 
 # -- the vehicle's whole hull meets the generalized obstacles -------------------------------------

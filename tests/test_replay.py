@@ -20,6 +20,7 @@ from planning import cli, replay, scenario
 from planning.evaluate import Evaluator
 from planning.replay_scene import vehicle_links
 from planning.world import build_world
+from tests.test_planning import LINE
 from tests.test_render import ROVER
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -87,6 +88,25 @@ def test_active_target_and_plan_names(rover):
     assert shown.node(2) == "/plans/plan_2_fail"
 
 
+def test_the_recorded_active_target_sees_a_switch_between_frames(tmp_path):
+    """At 2 frames per second the train crosses the second subgoal's 0.4 m wide disc between two frames: the
+    recorded target switches all the same, the one recomputed from the frames stays behind."""
+    world = build_world(scenario.loads(LINE))
+    sim = world.scenario.sim
+    placements = world.scenario.placements[None]
+    _, records = Evaluator(world, batch_size=1, record_every=sim.sample_steps * sim.dt).chunk(placements)
+    shown = replay.from_records(world, records, placements=placements, fps=2)
+    active, recomputed = shown.active(), shown.recomputed_active()
+    assert active[0, 0] == 0
+    np.testing.assert_array_equal(active[0, 1:], records.active[0, ::50])  # every 50th record of 0.01 s
+    assert active[0, -1] == 2 and recomputed[0, -1] == 1, (active, recomputed)
+    assert np.all(recomputed <= active)
+    # the scene enlarges the recorded active target: one update per switch
+    recording = replay.read_recording(replay.write(tmp_path / "r", shown)["folder"] / replay.RECORDING)
+    _, scales = _frames(recording, f"{shown.node(0)}/targets", "batched_scales")
+    assert [int(np.argmax(s)) for s in scales] == [0, 1, 2]
+
+
 def test_choose_best_and_worst():
     plans = [
         {"success": True, "time_to_goal": 9.0, "final_distance": 0.1},
@@ -115,7 +135,7 @@ def _run(capsys, *argv):
     return code, capsys.readouterr()
 
 
-def test_trajectories_file_is_replayed_as_recorded(rover_file, tmp_path, capsys):
+def test_trajectories_file_is_replayed_as_recorded(rover, rover_file, tmp_path, capsys):
     traj = tmp_path / "traj.npz"
     assert cli.main(["evaluate", str(rover_file), "--sample", "2", "--trajectories", str(traj), "--quiet"]) == 0
     code, out = _run(capsys, rover_file, "--trajectories", traj, "--out", tmp_path / "r")
@@ -128,6 +148,16 @@ def test_trajectories_file_is_replayed_as_recorded(rover_file, tmp_path, capsys)
     _, arrays = _frames(recording, node, "batched_positions")
     got = np.stack(arrays).reshape(-1, positions.shape[2], 3)
     np.testing.assert_array_equal(got[1:], positions[1].astype(np.float32))
+    world = rover[0]
+    with np.load(traj) as data:
+        arrays = dict(data)
+    shown = replay.from_trajectories(world, traj)
+    np.testing.assert_array_equal(shown.active()[:, 1:], arrays["active"])
+    old = tmp_path / "old.npz"  # a file written before records held the active target: recomputed from the frames
+    np.savez(old, **{k: v for k, v in arrays.items() if k != "active"})
+    shown = replay.from_trajectories(world, old)
+    assert shown.recorded_active is None
+    np.testing.assert_array_equal(shown.active(), shown.recomputed_active())
 
 
 def test_bad_input_exits_2_naming_the_file_and_key(rover_file, tmp_path, capsys):
