@@ -55,7 +55,7 @@ import numpy as np
 from mass_net.files import write_atomic
 from planning import targets as targets_lib
 from planning.evaluate import concat_records
-from planning.replay_scene import TERRAIN_CELLS, Plans, draw_world, outcome_colour, vehicle_links
+from planning.replay_scene import TERRAIN_CELLS, Plans, ball_sphere, draw_world, outcome_colour, vehicle_links
 
 __all__ = [
     "DEFAULT_FPS",
@@ -295,22 +295,26 @@ def _server(port=0):
             server.stop()
 
 
-def estimate_bytes(world, n_plans, n_frames) -> int:
+def estimate_bytes(world, n_plans, n_frames, *, balls=False) -> int:
     """Bytes of a recording of ``n_plans`` plans over ``n_frames`` frames, decompressed (what the browser holds):
-    the per-frame updates (masses and links, float32, and a message each) and the terrain mesh."""
+    the per-frame updates (masses and links, float32, and a message each), the terrain mesh and, with
+    ``balls``, the terrain's balls (a position and an orientation each, float32, and their sphere)."""
     n_masses = len(world.vehicle.masses)
     n_links = len(vehicle_links(world, world.vehicle.masses))
     per_frame = n_plans * (n_masses * 12 + n_links * 24 + 2 * _MESSAGE)
     terrain = 0
     if world.terrain is not None:
         terrain = (TERRAIN_CELLS + 2) ** 2 * (12 + 24)
+        if balls:
+            vertices, faces = ball_sphere()
+            terrain += world.terrain.n_balls * (12 + 16) + vertices.nbytes + faces.nbytes + _MESSAGE
     return int(n_frames * per_frame + terrain)
 
 
-def _record(replay) -> bytes:
+def _record(replay, balls) -> bytes:
     with _server() as server:
         serializer = server.get_scene_serializer()
-        draw_world(server, replay.world, replay.placements)
+        draw_world(server, replay.world, replay.placements, balls=balls)
         plans = Plans(server, replay)
         for f in range(1, replay.n_frames):
             serializer.insert_sleep(float(replay.time[f] - replay.time[f - 1]))
@@ -348,11 +352,12 @@ def _page(replay) -> str:
     return page[:at] + boot + legend + page[at:]
 
 
-def write(folder, replay) -> dict:
+def write(folder, replay, *, balls=False) -> dict:
     """Write ``replay`` into ``folder`` (created): ``index.html``, ``replay.viser`` and ``plans.json``
-    (each plan's label, outcome and scene node). Returns ``{"folder", "bytes", "frames", "plans"}``."""
+    (each plan's label, outcome and scene node); ``balls``: draw the terrain's balls too, as instanced spheres.
+    Returns ``{"folder", "bytes", "frames", "plans"}``."""
     folder = Path(folder)
-    data = _record(replay)
+    data = _record(replay, balls)
     write_atomic(folder / RECORDING, data)
     write_atomic(folder / "index.html", _page(replay))
     plans = [
@@ -415,13 +420,13 @@ class Live:
     """A live viser server on 127.0.0.1 showing a world and, by :meth:`show`, a replay of its plans, played in a
     loop: a time slider, play/pause and a toggle per plan in its panel. ``url`` is its address."""
 
-    def __init__(self, world, *, port=8080, placements=None):
+    def __init__(self, world, *, port=8080, placements=None, balls=False):
         import viser
 
         with contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
         self.url = f"http://127.0.0.1:{self.server.get_port()}"
-        draw_world(self.server, world, placements)
+        draw_world(self.server, world, placements, balls=balls)
         gui = self.server.gui
         self._status = gui.add_markdown("waiting for the first plans")
         self._slider = gui.add_slider("time (s)", 0.0, 1.0, 0.01, 0.0)
@@ -484,12 +489,12 @@ class Live:
             self.server.stop()
 
 
-def serve(replay, *, port=8080, block=True):
-    """Show ``replay`` from a live viser server on 127.0.0.1 (:class:`Live`).
+def serve(replay, *, port=8080, block=True, balls=False):
+    """Show ``replay`` from a live viser server on 127.0.0.1 (:class:`Live`; ``balls``: the terrain's too).
 
     Plays until interrupted when ``block``; otherwise returns the :class:`Live` server at once.
     """
-    live = Live(replay.world, port=port, placements=replay.placements)
+    live = Live(replay.world, port=port, placements=replay.placements, balls=balls)
     live.show(replay)
     if not block:
         return live

@@ -74,16 +74,17 @@ def _max_size(args):
         raise BadInput(f"--max-size: {err}") from None
 
 
-def _check_size(world, n_plans, n_frames, limit, out):
+def _check_size(world, n_plans, n_frames, limit, out, balls):
     from mass_net.memory import format_bytes
     from planning import replay
 
-    estimate = replay.estimate_bytes(world, n_plans, n_frames)
+    estimate = replay.estimate_bytes(world, n_plans, n_frames, balls=balls)
     if estimate > limit:
+        terrain = f", {world.terrain.n_balls:,} terrain balls" if balls and world.terrain is not None else ""
         raise BadInput(
             f"{out}: --max-size: the replay would hold about {format_bytes(estimate)} in the browser "
-            f"({n_plans:,} plans x {n_frames:,} frames of {len(world.vehicle.masses)} masses), over the limit of "
-            f"{format_bytes(limit)}; lower --fps, show fewer plans (--best, --worst) or raise --max-size"
+            f"({n_plans:,} plans x {n_frames:,} frames of {len(world.vehicle.masses)} masses{terrain}), over the limit "
+            f"of {format_bytes(limit)}; lower --fps, show fewer plans (--best, --worst) or raise --max-size"
         )
     return estimate
 
@@ -143,12 +144,12 @@ def cmd_replay(args):
             shown = replay.from_trajectories(world, args.trajectories, fps=args.fps)
         except ValueError as err:
             raise BadInput(str(err)) from None
-        _check_size(world, shown.n_plans, shown.n_frames, limit, out)
+        _check_size(world, shown.n_plans, shown.n_frames, limit, out, args.balls)
     else:
         placements, labels = chosen
         n = placements.shape[0]
         ev = Evaluator(world, batch_size=min(args.batch_size, n), record_every=1.0 / (args.fps or replay.DEFAULT_FPS))
-        _check_size(world, n, ev.n_samples // ev.record_every + 1, limit, out)
+        _check_size(world, n, ev.n_samples // ev.record_every + 1, limit, out, args.balls)
         chunk = f"a chunk of {ev.batch_size:,} plans ({ev.lanes:,} rollouts)"
         require(world.memory_budget, ev.memory_estimate(), chunk, "--batch-size", "lower --batch-size", path)
         require_records(ev, n, path, copies=2, what="the replay's frames")
@@ -156,7 +157,7 @@ def cmd_replay(args):
         success = [m["success"] for m in metrics]
         shown = replay.from_records(world, records, success=success, placements=placements, labels=labels)
     try:
-        written = replay.write(out, shown)
+        written = replay.write(out, shown, balls=args.balls)
     except OSError as err:
         raise BadInput(f"{out}: cannot write the replay there: {err}") from None
     from mass_net.memory import format_bytes
@@ -168,7 +169,7 @@ def cmd_replay(args):
     )
     print(f"view it: cd {out} && python -m http.server  (then open http://127.0.0.1:8000/)")
     if args.serve:
-        live = replay.serve(shown, port=args.port, block=False)
+        live = replay.serve(shown, port=args.port, block=False, balls=args.balls)
         print(f"serving at {live.url} (Ctrl-C stops)", flush=True)
         try:
             live.wait()
@@ -236,6 +237,11 @@ def add_parser(sub):
     rp.add_argument("--out", required=True, metavar="DIR", help="the folder: index.html and its recording")
     rp.add_argument("--serve", action="store_true", help="also serve the scene live on 127.0.0.1 (Ctrl-C stops)")
     rp.add_argument("--port", type=int, default=8080, metavar="P", help="the port of --serve (default 8080)")
+    rp.add_argument(
+        "--balls",
+        action="store_true",
+        help="also draw the terrain's balls, as instanced spheres (3-D; counts in --max-size)",
+    )
     rp.add_argument(
         "--fps",
         type=float,

@@ -5,7 +5,9 @@ surface's heights on a grid of :data:`TERRAIN_CELLS` along the long side; a
 flat grid in 2-D), the channel's centerline and border (the distance
 ``half_width`` from the centerline) and the inner edge of its safety margin,
 the real obstacles and their safety distance (translucent), the subgoals'
-tolerance rings. Under ``/plans``, one node per plan (:meth:`Replay.node
+tolerance rings, and optionally (``balls``) the terrain's balls, Phi(T), as
+one batch of instanced spheres (:data:`BALL_SPHERE`'s mesh, one instance per
+ball, under ``/world/terrain_balls``). Under ``/plans``, one node per plan (:meth:`Replay.node
 <planning.replay.Replay.node>`): its masses as spheres of their radius (the
 wheels and hull balls; a mass of radius 0 as a small dot), its links (the
 network's two-ended links between its masses) as segments, its target
@@ -21,9 +23,10 @@ import numpy as np
 from planning import map_layers
 from planning.obstacles import polyline_distance_np
 
-__all__ = ["TERRAIN_CELLS", "Plans", "draw_world", "outcome_colour", "vehicle_links"]
+__all__ = ["BALL_SPHERE", "TERRAIN_CELLS", "Plans", "ball_sphere", "draw_world", "outcome_colour", "vehicle_links"]
 
 TERRAIN_CELLS = 120  # terrain mesh cells along the long side
+BALL_SPHERE = 1  # icosphere subdivisions of a terrain ball (42 vertices): 10^4 balls stay light in software WebGL
 _PASS, _FAIL, _UNKNOWN = (26, 150, 65), (215, 25, 28), (74, 111, 165)
 _DOT = 0.03  # m: the radius drawn for a mass of radius 0
 _LIFT = 0.02  # m: lines drawn this far above the ground, so the terrain does not hide them
@@ -80,11 +83,31 @@ def _terrain_mesh(world):
     return vertices.astype(np.float32), faces.astype(np.uint32)
 
 
-def _unit_sphere():
+def _unit_sphere(subdivisions=2):
     import trimesh
 
-    sphere = trimesh.creation.icosphere(subdivisions=2)
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions)
     return np.asarray(sphere.vertices, np.float32), np.asarray(sphere.faces, np.uint32)
+
+
+def ball_sphere():
+    """Vertices ``(v, 3)`` and faces ``(f, 3)`` of the unit sphere each terrain ball is drawn with."""
+    return _unit_sphere(BALL_SPHERE)
+
+
+def _draw_balls(scene, terrain):
+    """The terrain's balls (centres ``(n, 3)`` m, one radius) as instances of one sphere."""
+    vertices, faces = ball_sphere()
+    centers = np.asarray(terrain.centers, np.float32)
+    scene.add_batched_meshes_simple(
+        "/world/terrain_balls",
+        vertices * np.float32(terrain.radius),
+        faces,
+        np.tile(np.float32([1, 0, 0, 0]), (len(centers), 1)),
+        centers,
+        batched_colors=(120, 110, 90),
+        flat_shading=True,
+    )
 
 
 def outcome_colour(replay, p):
@@ -102,19 +125,25 @@ def _xyz(a):
     return np.nan_to_num(a).astype(np.float32)
 
 
-def draw_world(server, world, placements=None):
+def draw_world(server, world, placements=None, *, balls=False):
     """The world on ``server`` (under ``/world``), and the initial camera over it and ``placements``
-    ``(k, n_subgoals, 2)`` (m, the world's frame, or ``None``)."""
+    ``(k, n_subgoals, 2)`` (m, the world's frame, or ``None``); ``balls``: the terrain's balls too (3-D)."""
     scene, s = server.scene, world.scenario
     box = map_layers.extent(world, placements, np.asarray(world.start)[:, :2])
     centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
     span = max(box[2] - box[0], box[3] - box[1])
     if world.terrain is not None:
         vertices, faces = _terrain_mesh(world)
-        scene.add_mesh_simple("/world/terrain", vertices, faces, color=(150, 160, 110), flat_shading=True)
+        # over its balls (their tops on it) the surface is translucent, so that they show through
+        opacity = 0.4 if balls else None
+        scene.add_mesh_simple(
+            "/world/terrain", vertices, faces, color=(150, 160, 110), flat_shading=True, opacity=opacity
+        )
         # a low sun from the south-west, over a dimmer sky, so that the relief shows
         scene.configure_environment_map(environment_intensity=0.4)
         scene.add_light_directional("/world/sun", intensity=2.0, wxyz=(0.88, 0.28, -0.38, 0.0))
+        if balls:
+            _draw_balls(scene, world.terrain)
     else:
         scene.add_grid("/world/ground", width=span, height=span, position=(*centre, 0.0), cell_size=0.5)
     ch = s.channel

@@ -88,6 +88,27 @@ def test_active_target_and_plan_names(rover):
     assert shown.node(2) == "/plans/plan_2_fail"
 
 
+def test_balls_draw_one_sphere_per_terrain_ball(rover, rover_file, tmp_path, capsys):
+    world, _, shown, written = rover
+    with_balls = replay.write(tmp_path / "balls", shown, balls=True)
+    recording = replay.read_recording(with_balls["folder"] / replay.RECORDING)
+    messages = recording["messages"]
+    (message,) = [m for _, m in messages if m.get("name") == "/world/terrain_balls" and "props" in m]
+    assert message["type"] == "BatchedMeshesMessage"  # one batch of instances
+    centers = message["props"]["batched_positions"].reshape(-1, 3)
+    assert centers.shape[0] == world.terrain.n_balls == 838
+    np.testing.assert_array_equal(centers, np.asarray(world.terrain.centers, np.float32))
+    radius = np.linalg.norm(message["props"]["vertices"].reshape(-1, 3), axis=1)
+    np.testing.assert_allclose(radius, world.terrain.radius, rtol=1e-6)  # a unit sphere scaled to the balls' radius
+    plain = replay.read_recording(written["folder"] / replay.RECORDING)
+    added = replay.estimate_bytes(world, 3, written["frames"], balls=True) - replay.estimate_bytes(world, 3, 34)
+    assert 0.7 < added / (recording["bytes"] - plain["bytes"]) < 1.5
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps({"scenario": "small-rover", "plans": [{"success": True, "placement": [[2.0, 0.4]]}]}))
+    code, out = _run(capsys, rover_file, "--from", mine, "--balls", "--max-size", "100K", "--out", tmp_path / "c")
+    assert code == 2 and "(1 plans x 34 frames of 12 masses, 838 terrain balls), over the limit" in out.err
+
+
 def test_the_recorded_active_target_sees_a_switch_between_frames(tmp_path):
     """At 2 frames per second the train crosses the second subgoal's 0.4 m wide disc between two frames: the
     recorded target switches all the same, the one recomputed from the frames stays behind."""
