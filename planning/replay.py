@@ -342,8 +342,8 @@ def _page(replay) -> str:
         'padding:.4em .8em;font:13px sans-serif;border-radius:4px;max-height:60vh;overflow:auto">'
         f"<b>{title}</b><ul style='list-style:none;margin:.3em 0 0;padding:0'>{''.join(rows)}</ul></div>"
     )
-    boot = (
-        "<script>(function(){var u=new URL(window.location.href);"
+    boot = (  # embedded (notebook_html: the recording inlined, in an iframe's srcdoc) it needs no path
+        "<script>(function(){if(window.__VISER_EMBED_DATA__)return;var u=new URL(window.location.href);"
         f'if(!u.searchParams.has("playbackPath")){{u.searchParams.set("playbackPath","{RECORDING}");'
         'window.history.replaceState(null,"",u.toString());}})();</script>'
     )
