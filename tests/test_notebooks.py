@@ -18,6 +18,7 @@ reports the count, and each of them must be among the executed notebook's
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import sys
@@ -136,6 +137,14 @@ def test_hills_rover_notebook_compares_articulated_and_rigid_rovers(tmp_path):
         check_geometric_contact_bounds_the_metric(
             contact, fraction, np.asarray(r["record_times"][kind]), r["contact_relaxation_time"]
         )
+    if importlib.util.find_spec("viser") is None:  # the [replay] extra: the notebook says it skipped the replay
+        assert r["replay"] is None
+    else:  # the replay cell wrote the kept plans of the articulated rover, and showed the folder in the page
+        folder = Path(r["replay"])
+        assert (folder / "index.html").is_file() and (folder / "replay.viser").stat().st_size > 0
+        assert len(json.loads((folder / "plans.json").read_text())["plans"]) == n
+        html = [out for cell in cells for out in cell.get("outputs", []) if "text/html" in out.get("data", {})]
+        assert any("__VISER_EMBED_DATA__" in "".join(out["data"]["text/html"]) for out in html)
 
 
 def check_geometric_contact_bounds_the_metric(contact, fraction, times, relaxation_time):
