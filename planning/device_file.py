@@ -214,15 +214,23 @@ def workspace_table(workspace) -> dict:
 
 
 def _device_table(device):
-    """The ``[device]`` table; a device that is none of :data:`KINDS` is written as the 2-D stick it is built on."""
+    """The ``[device]`` table; a device that is none of :data:`KINDS` is written as the 2-D stick it is built on.
+
+    ``substeps`` is written when it is not the device's stable number (an explicit choice of its file);
+    a six-DOF device's ``ratio`` key is its lever (m), as :func:`from_dict` reads it.
+    """
     table = {
         "kind": device.name if device.name in KINDS else "stick_2d",
         "haptic_rate": device.haptic_rate,
         "delay": device.delay,
     }
-    if device.name != "six_dof":  # a six-DOF device has a lever, not a ratio, and no arm mass to write
+    if device.substeps != device.stable_substeps():
+        table["substeps"] = int(device.substeps)
+    if device.name == "six_dof":  # the rotations' ratio is 1 / lever; the translations' arm mass is written
+        table["ratio"] = float(1.0 / device.ratio[3])
+    else:
         table["ratio"] = float(device.ratio[0])
-        table["arm_mass"] = float(device.arm_mass[0])
+    table["arm_mass"] = float(device.arm_mass[0])
     return table
 
 

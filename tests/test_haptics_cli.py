@@ -165,3 +165,21 @@ def test_a_device_file_written_reads_back_as_the_same_device(tmp_path):
     back = device_file.load(path)
     assert device_file.to_dict(back) == device_file.to_dict(config)
     assert back.device.describe() == config.device.describe() and back.device.substeps == config.device.substeps
+
+
+@pytest.mark.parametrize(
+    "device",
+    [
+        {"kind": "stick_2d", "substeps": 30},  # an explicit number of plant substeps, not the stable one
+        {"kind": "six_dof", "ratio": 0.08, "arm_mass": 0.04},  # a six-DOF lever of 8 cm
+    ],
+    ids=["substeps", "six_dof_lever"],
+)
+def test_a_device_file_written_keeps_its_substeps_and_lever(tmp_path, device):
+    original = device_file.from_dict({"device": device})
+    back = device_file.load(device_file.dump(original, tmp_path / "d.toml"))
+    assert back.device.substeps == original.device.substeps
+    np.testing.assert_array_equal(back.device.ratio, original.device.ratio)
+    np.testing.assert_array_equal(back.device.arm_mass, original.device.arm_mass)
+    if "substeps" in device:
+        assert back.device.substeps == 30 != back.device.stable_substeps()
