@@ -25,6 +25,7 @@ from mass_net.terrain.lattice import (
     hex_lattice,
     lattice_shape,
     make_terrain,
+    no_ball_fits,
     radius_and_spacing,
     require_balls,
 )
@@ -244,7 +245,7 @@ def ball_mesh(
     table, count = _candidates(net, surface.faces, path.min(axis=0) - margin, path.max(axis=0) + margin)
     keep = count > 0
     if not np.any(keep):
-        raise ValueError(f"no ball fits on the surface (bounds {surface.bounds}) at radius {radius:.4g} m")
+        raise no_ball_fits(surface, radius)
     table, index, start = table[keep], index[keep], start[keep]
     target = (top - radius * normal / np.linalg.norm(normal, axis=1, keepdims=True))[keep]
 

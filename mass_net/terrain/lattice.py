@@ -22,6 +22,7 @@ __all__ = [
     "lattice_bytes",
     "lattice_shape",
     "make_terrain",
+    "no_ball_fits",
     "radius_and_spacing",
     "require_balls",
 ]
@@ -93,6 +94,11 @@ def require_balls(budget, estimate, what, n_balls, area, spacing):
     )
 
 
+def no_ball_fits(surface, radius) -> ValueError:
+    """The refusal of a surface on which no ball of ``radius`` (m) fits, with the surface's bounds."""
+    return ValueError(f"no ball fits on the surface (bounds {surface.bounds}) at radius {radius:.4g} m")
+
+
 def make_terrain(centers, radius, law, surface) -> Terrain:
     """The :class:`~mass_net.terrain.Terrain` of balls at ``centers`` ``(n_balls, 3)`` (m) of ``radius`` (m).
 
@@ -100,5 +106,5 @@ def make_terrain(centers, radius, law, surface) -> Terrain:
       ValueError: no ball (``n_balls == 0``), with the surface's bounds and the radius.
     """
     if centers.shape[0] == 0:
-        raise ValueError(f"no ball fits on the surface (bounds {surface.bounds}) at radius {radius:.4g} m")
+        raise no_ball_fits(surface, radius)
     return Terrain(centers=np.ascontiguousarray(centers, np.float64), radius=float(radius), law=law, surface=surface)
