@@ -139,11 +139,22 @@ def _prune(folder: Path) -> None:
 
 
 def info(folder=None) -> dict:
-    """``{"folder", "entries", "bytes"}`` of the cache folder (compiled executables and traced programs)."""
+    """``{"folder", "entries", "bytes", "compiled", "traced"}`` of the cache folder.
+
+    ``compiled``: JAX's compiled executables; ``traced``: the traced rollout
+    programs (:func:`exported`); ``entries`` both, ``bytes`` their size.
+    """
     folder = Path(folder) if folder is not None else default_dir()
-    files = [f for f in folder.glob("*") if f.is_file()] if folder.is_dir() else []
-    files += [f for f in (folder / _EXPORTS).glob("*.jaxexport")] if (folder / _EXPORTS).is_dir() else []
-    return {"folder": str(folder), "entries": len(files), "bytes": sum(f.stat().st_size for f in files)}
+    compiled = [f for f in folder.glob("*") if f.is_file()] if folder.is_dir() else []
+    traced = list((folder / _EXPORTS).glob("*.jaxexport")) if (folder / _EXPORTS).is_dir() else []
+    files = compiled + traced
+    return {
+        "folder": str(folder),
+        "entries": len(files),
+        "bytes": sum(f.stat().st_size for f in files),
+        "compiled": len(compiled),
+        "traced": len(traced),
+    }
 
 
 def clear(folder=None) -> dict:

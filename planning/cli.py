@@ -218,10 +218,16 @@ def cmd_cache(args):
 
     if args.action == "clear":
         gone = cache.clear()
-        print(f"removed {gone['entries']} compiled programs ({format_bytes(gone['bytes'])}) from {gone['folder']}")
+        print(
+            f"removed {gone['compiled']} compiled and {gone['traced']} traced programs "
+            f"({format_bytes(gone['bytes'])}) from {gone['folder']}"
+        )
     else:
         now = cache.info()
-        print(f"{now['folder']}: {now['entries']} compiled programs, {format_bytes(now['bytes'])}")
+        print(
+            f"{now['folder']}: {now['compiled']} compiled programs, {now['traced']} traced programs, "
+            f"{format_bytes(now['bytes'])}"
+        )
     return EXIT_OK
 
 

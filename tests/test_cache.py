@@ -65,10 +65,12 @@ def test_cache_info_and_clear(tmp_path, capsys, monkeypatch):
     folder = tmp_path / "c"
     folder.mkdir()
     (folder / "jit_f-abc-cache").write_bytes(b"x" * 100)
+    (folder / "exports").mkdir()
+    (folder / "exports" / "0123.jaxexport").write_bytes(b"y" * 24)
     monkeypatch.setenv("PHYSPLAN_CACHE_DIR", str(folder))
     assert cache.default_dir() == folder
     assert cli.main(["cache", "info"]) == 0
-    assert "1 compiled programs, 100 B" in capsys.readouterr().out
+    assert "1 compiled programs, 1 traced programs, 124 B" in capsys.readouterr().out
     assert cli.main(["cache", "clear"]) == 0
-    assert "removed 1 compiled programs" in capsys.readouterr().out and not folder.exists()
+    assert "removed 1 compiled and 1 traced programs" in capsys.readouterr().out and not folder.exists()
     assert cache.info(folder)["entries"] == 0
