@@ -80,6 +80,12 @@ def _in_precision(tree, dtype):
     return jax.tree_util.tree_map(cast, tree)
 
 
+def force_hooks(contact, obstacles) -> integrate.Hooks:
+    """The integrator's force hooks of a world: the wheel-terrain contact (3-D; ``None`` in 2-D), then the
+    generalized obstacles. One order for a built world and a bound one, so both sum the forces alike."""
+    return integrate.Hooks([obstacles] if contact is None else [contact, obstacles])
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class World:
     """Everything a batch of plans of one scenario shares.
@@ -187,14 +193,13 @@ class World:
         obstacles = self.obstacles.bind(params.obstacles)
         targets = self.targets.bind(params.targets)
         contact = None if self.contact is None else self.contact.bind(params.contact)
-        hooks = [obstacles] if contact is None else [contact, obstacles]  # as build_world orders them
         return dataclasses.replace(
             self,
             net=dataclasses.replace(self.net, params=params.network),
             obstacles=obstacles,
             targets=targets,
             contact=contact,
-            integ=self.integ.with_force_hook(integrate.Hooks(hooks)),
+            integ=self.integ.with_force_hook(force_hooks(contact, obstacles)),
             hull_radii=params.hull_radii,
         )
 
@@ -427,7 +432,6 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
     except ValueError as err:
         key = _obstacle_grid_key(scenario, border, radii[hull])
         raise WorldError(key, f"the generalized obstacles: {err}") from None
-    hooks = [obstacles]
     k_extra, z_extra = obstacles.stability_terms(net.n_masses)
     contact = None
     if dim == 3:
@@ -447,7 +451,6 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         except ValueError as err:
             raise WorldError("terrain", str(err)) from None
         budget = budget.holding(contact.grid.nbytes + contact.table_bytes)
-        hooks.insert(0, contact)
         k, z = contact.stability_terms(net.n_masses)
         k_extra, z_extra = k_extra + k, z_extra + z
     t = scenario.targets
@@ -464,7 +467,9 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         switching_width=t.switching_width,
     )
     gravity = (0.0, 0.0, -GRAVITY) if dim == 3 else None
-    kwargs = dict(gravity=gravity, force_hook=integrate.Hooks(hooks), extra_stiffness=k_extra, extra_damping=z_extra)
+    kwargs = dict(
+        gravity=gravity, force_hook=force_hooks(contact, obstacles), extra_stiffness=k_extra, extra_damping=z_extra
+    )
     integ = integrate.verlet(net.topology, scenario.sim.dt, drag=scenario.sim.drag, **kwargs)
     try:
         report = integ.check(net.params)
