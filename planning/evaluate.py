@@ -18,7 +18,6 @@ import collections
 import hashlib
 import re
 import time
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -229,8 +228,9 @@ def rollout_plans(
     return carry, acc, recs
 
 
-@partial(jax.jit, static_argnames=("world", "n_samples", "record_every", "relief_grid"))
 def _run(world, params, start, placements, variation, heights, n_samples, record_every, relief_grid):
+    # traced inside the exported program only (_export), not jitted by itself: a module-level jit with the world
+    # as a static argument kept every world ever evaluated alive in JAX's trace cache (a mission's map worlds: GBs)
     def block(params, start, placements, variation, heights):
         carry, acc, recs = rollout_plans(
             world.bind(params),  # the world's numbers are arguments of the program, not its constants
@@ -251,7 +251,7 @@ def _run(world, params, start, placements, variation, heights, n_samples, record
     return run(params, start, placements, variation, heights)
 
 
-_PROGRAMS = collections.OrderedDict()  # (world, inputs' shapes, options) -> compiled program, least recent first
+_PROGRAMS = collections.OrderedDict()  # (world identity, inputs' shapes, options) -> program, least recent first
 _BY_TEXT = collections.OrderedDict()  # digest of the lowered program -> compiled program, least recent first
 _MAX_PROGRAMS = 16
 
@@ -313,7 +313,9 @@ def compiled_run(world, args, n_samples, record_every, relief_grid):
     """
     leaves, tree = jax.tree_util.tree_flatten(args)
     shapes = tuple((a.shape, str(a.dtype), a.sharding) for a in leaves)
-    key = (world, tree, shapes, n_samples, record_every, relief_grid)
+    # keyed by the world's identity, not the world: a cache entry holds no terrain, grids or start (a mission's
+    # sixteen map worlds held 20 GB through the keys), and a compiled program holds none either (arguments)
+    key = (world.identity(), tree, shapes, n_samples, record_every, relief_grid)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0

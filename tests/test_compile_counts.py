@@ -4,6 +4,8 @@ compiled program (their numbers are its arguments); per-rollout parameters never
 from __future__ import annotations
 
 import dataclasses
+import gc
+import weakref
 from pathlib import Path
 
 import jax
@@ -67,6 +69,19 @@ def test_equal_worlds_compile_once_and_worlds_of_other_numbers_share_the_compile
         # another structure (more lanes than 16 per device) compiles
         Evaluator(a, batch_size=100).chunk(plan)
         assert compiles["n"] == 2
+
+
+def test_the_program_cache_keeps_no_world_alive(traces):
+    """A cached program is keyed by the world's identity: the world, its terrain and grids can be freed."""
+    world = build_world(_corridor())
+    Evaluator(world, batch_size=4).chunk(_corridor().placements[None])
+    gone = weakref.ref(world)
+    del world
+    gc.collect()
+    assert gone() is None
+    with counting_compiles("rollout_program") as compiles:  # an equal world built again still shares it
+        Evaluator(build_world(_corridor()), batch_size=4).chunk(_corridor().placements[None])
+    assert traces["n"] == 1 and compiles["n"] == 0
 
 
 def _moved(scn, dx):
