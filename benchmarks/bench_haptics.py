@@ -115,8 +115,26 @@ def teleop_case(repeats):
     }
 
 
-def dispatch_case(calls=3000, block=16):
-    """Per-sample compiled calls of the live step against a compiled block (run with synchronous dispatch)."""
+class _Ahead:
+    """The world ahead's arrays without its process: what the device side's step reads and writes."""
+
+    def __init__(self, n, n_dof, dtype):
+        self.anchors = np.zeros((n, n_dof), dtype)
+        self.readings = np.zeros((n, n_dof), dtype)
+
+    def send(self, k, reading):
+        self.readings[k] = reading
+
+    def published(self):
+        return len(self.anchors)
+
+
+def dispatch_case(calls=3000):
+    """The world's compiled calls, one sample against a block, and the device loop's numpy step.
+
+    Run with synchronous dispatch, under real-time priority where permitted; calls spaced as the loop's
+    are (1 ms a sample, a block every ``WORLD_BLOCK`` ms). ``*_cpu_us``: the calling thread's CPU time.
+    """
     from haptics import live as live_lib
     from planning import live, scenario, teleop
     from planning.world import build_world
@@ -125,49 +143,48 @@ def dispatch_case(calls=3000, block=16):
     dev = device.stick_2d()
     coup, ws = teleop.default_coupling(world, dev, teleop.default_workspace(world, dev))
     lw = live.LiveWorld(world, dev, ws, coup)
+    block = live.WORLD_BLOCK
     zero = np.zeros(2, np.float32)
-
-    def many(state, readings):
-        def body(carry, r):
-            st, last = carry
-            st, out = lw.sample(st, r, last)
-            return (st, r), out
-
-        (state, _), outs = jax.lax.scan(body, (state, readings[0]), readings)
-        return state, outs
-
-    blocked = jax.jit(many)
-    rs = np.zeros((block, 2), np.float32)
-    st = lw.init(zero)
-    st, _ = blocked(st, rs)
+    fn = jax.jit(lw.block, donate_argnums=0)
+    rows = {}
     with live_lib.realtime():
-        state = lw.init(zero)
-        calls_us = []
-        for _ in range(calls):
+        for size, n_calls in ((1, calls), (block, calls // block)):
+            st, last = lw.world_init(zero), jax.numpy.asarray(zero)
+            rs = np.zeros((size, 2), np.float32)
+            for _ in range(3):
+                st, last, out = fn(st, rs, last)
+            wall, cpu = [], []
+            for _ in range(n_calls):
+                t0, c0 = time.perf_counter(), time.thread_time()
+                st, last, out = fn(st, rs, last)
+                np.asarray(out)
+                wall.append(1e6 * (time.perf_counter() - t0))
+                cpu.append(1e6 * (time.thread_time() - c0))
+                end = t0 + size * 1e-3
+                while time.perf_counter() < end:
+                    pass
+            rows[size] = (statistics.median(wall), float(np.percentile(wall, 99)), statistics.median(cpu))
+        side = live.DeviceSide(lw, _Ahead(calls, 2, np.float32), zero)
+        state, wall = side.state, []
+        for k in range(calls):
+            r = np.full(2, 1e-6 * (k % 7), np.float32)
             t0 = time.perf_counter()
-            state, _ = lw.step(state, zero, zero)
-            calls_us.append(1e6 * (time.perf_counter() - t0))
-            end = t0 + 1e-3
-            while time.perf_counter() < end:
-                pass
-        blocks_us = []
-        for _ in range(calls // block):
-            t0 = time.perf_counter()
-            st, outs = blocked(st, rs)
-            np.asarray(outs)
-            blocks_us.append(1e6 * (time.perf_counter() - t0))
-            end = t0 + block * 1e-3
-            while time.perf_counter() < end:
-                pass
-    per_sample = statistics.median(blocks_us) / block
-    call = statistics.median(calls_us)
+            state, _ = side.step(state, r, zero)
+            wall.append(1e6 * (time.perf_counter() - t0))
+    one, blk = rows[1], rows[block]
     return {
         "case": "dispatch",
         "calls": calls,
-        "call_p50_us": round(call, 1),
-        "call_p99_us": round(float(np.percentile(calls_us, 99)), 1),
-        "block_per_sample_us": round(per_sample, 1),
-        "dispatch_us": round(call - per_sample, 1),
+        "call_p50_us": round(one[0], 1),
+        "call_p99_us": round(one[1], 1),
+        "call_cpu_us": round(one[2], 1),
+        "block": block,
+        "block_p50_us": round(blk[0], 1),
+        "block_p99_us": round(blk[1], 1),
+        "block_per_sample_us": round(blk[0] / block, 1),
+        "block_cpu_per_sample_us": round(blk[2] / block, 1),
+        "device_step_p50_us": round(statistics.median(wall), 1),
+        "device_step_p99_us": round(float(np.percentile(wall, 99)), 1),
     }
 
 
@@ -192,6 +209,9 @@ def live_case(seconds=10.0):
         "deadline_misses_by_loop",
         "deadline_misses_by_device",
         "deadline_misses_by_scheduling",
+        "deadline_misses_by_world",
+        "deadline_misses_stolen",
+        "deadline_miss_fraction_unstolen",
         "steal_ms",
         "loop_jitter_p50_us",
         "loop_jitter_max_us",
@@ -201,6 +221,10 @@ def live_case(seconds=10.0):
         "step_p99_us",
         "stale_readings",
         "realtime_priority",
+        "world_block",
+        "world_lag",
+        "world_block_p99_us",
+        "world_late_ticks",
     )
     row.update({k: round(stats[k], 4) if isinstance(stats[k], float) else stats[k] for k in keys})
     return row
@@ -243,15 +267,17 @@ def main(argv=None):
             print(json.dumps(row), flush=True)
         elif row["case"] == "dispatch":
             print(
-                f"dispatch: one call per sample {row['call_p50_us']} us (p99 {row['call_p99_us']}), "
-                f"{row['block_per_sample_us']} us a sample in a block: dispatch {row['dispatch_us']} us",
+                f"dispatch: the world one sample a call {row['call_p50_us']} us (p99 {row['call_p99_us']}), "
+                f"{row['block_per_sample_us']} us a sample in blocks of {row['block']}; the device loop's step "
+                f"{row['device_step_p50_us']} us (p99 {row['device_step_p99_us']})",
                 flush=True,
             )
         elif row["case"] == "live":
             print(
                 f"live sim:// {row['seconds']} s at {row['rate_hz']:.0f} Hz: "
                 f"jitter p99 {row['loop_jitter_p99_us']} us, "
-                f"misses {100 * row['deadline_miss_fraction']:.3f} % ({row['deadline_misses_by_loop']} by the loop), "
+                f"misses {100 * row['deadline_miss_fraction']:.3f} % ({row['deadline_misses_by_loop']} by the loop, "
+                f"{row['deadline_misses_stolen']} during the hypervisor's steal), "
                 f"world {row['world_realtime_factor']}x real time",
                 flush=True,
             )

@@ -1,52 +1,73 @@
 """The live haptic loop: a device's readings in, the renderer's forces out, at a fixed rate against the clock.
 
-Architecture, decided by measurement (``benchmarks/bench_haptics.py``'s
-``dispatch`` case, 2-core Xeon loaded by other work, load 14). The
-renderer of a teleoperation (the virtual coupling and the world behind it:
-on ``corridor_train.toml`` one world step of the train, its contacts and
-the monitor per 1 ms sample, with the passivity controller) costs 33 us a
-sample inside a compiled block of 16 samples, and 192 us median, 333 us at
-the 99th percentile as one compiled call per sample from Python (JAX's
-dispatch, the state's buffers in and out, the force back to the host),
-calls spaced 1 ms apart as the loop's are. One call per sample therefore
-fits the 1 ms period, and it is what runs: the world steps with the
-reading of its own sample, exactly as in the synchronous co-simulation
-(:func:`haptics.coupling.cosimulate`), so a live run and the offline run of
-the same gesture are the same computation. A world thread running blocks a
-few milliseconds ahead would save the dispatch but needs the handle's
-future positions: extrapolated, they add the block's latency to the loop's
-delay, which lowers the passivity bound ``b/r^2 > K (T/2 + t_d)`` in
-proportion, and the run would no longer be the offline one. Two settings
-make the call's time predictable (:func:`synchronous_dispatch`,
-:func:`realtime`): without them the same call took 160 us median and
-several milliseconds at the 99th percentile.
+Architecture, decided by measurement (``benchmarks/bench_haptics.py``, cases
+``dispatch`` and ``live``; 2-core Xeon VM, CPU seconds where the machine was
+loaded). The corridor's world (the train, its contacts and the monitor at
+1 ms, the coupling's proxy) costs 253 us of CPU as one compiled call per
+sample, nearly all of it JAX's dispatch of a state of 26 buffers, and 59 us
+a sample in compiled blocks of 8. One call per sample in the loop left
+1.3-2.9 % deadline misses on a quiet machine: its calls took several ms now
+and then, and every such call is a late force. So the work is split at the
+device port (:mod:`haptics.live_coupling`):
+
+* the **world ahead**, a process of its own (:mod:`haptics.live_world`: no
+  GIL shared with the loop, its XLA threads off the loop's process, real-time
+  priority below the loop's), steps the world in compiled blocks of
+  ``block`` samples (8) on the readings the loop sends it through shared
+  memory, and publishes per sample the coupling's *anchor*; about 7 % of a
+  core;
+* the **device loop** (:func:`run`, this module), in the host process, owns
+  the coupling and the passivity controller: at tick ``k`` it takes the
+  reading, renders the coupling from it and the world's anchor of sample
+  ``k - lag`` (16), runs the passivity controller
+  (:class:`~haptics.live_passivity.PassivityController`, the observer at the
+  device port), all in numpy (47 us median), sends the force, and hands the
+  reading to the world. No JAX call is on its path.
+
+The lag is the price: the handle's spring is rendered at once, the proxy's
+motion reaches the hand ``lag`` samples late. It enters the passivity
+argument twice: :meth:`~haptics.live_coupling.SplitCoupling.lag_margin`
+bounds the free coupling with the lag (0.40 N*s/m left of the handle's 0.50
+on the corridor at 16 samples, 0.44 without lag), and the observer at the
+device port sums what the handle actually got, the lag's effect and the
+world's included, so the controller dissipates any excess. The run stays a
+deterministic computation: the world consumes exactly the readings the
+device loop used, and the loop waits for the anchor it needs (a *world
+late* tick, counted) rather than guessing it, so a live run equals the
+offline co-simulation of the same renderer with the same lag
+(:func:`planning.live.offline`).
 
 The loop (:func:`run`): tick ``k`` is due at ``t_0 + k T`` (``t_0``: the
 arrival of the device's first reading). It waits for the tick in
 ``select`` on the device's socket until ``spin`` seconds before it
 (datagrams are read as they arrive) and spins the rest, with Python's
-garbage collector off for the run; then it takes the reading of sample
-``k``, waiting for it at most ``hold_after`` past the tick (or past the
-previous force, when the loop is behind; half a period for ``udp://``), else
-holding the last one (a *stale* reading; ``sim://``, stepped by the
-forces, waits 25 periods, so that its run stays the offline one when the
-device is late); it calls the compiled step once and sends the force. A
-tick whose force leaves more than one period after it was due is a
+garbage collector off for the run and every array it writes touched
+beforehand (a page fault under memory pressure costs milliseconds); then it
+takes the reading of sample ``k``, waiting for it at most ``hold_after``
+past the tick (or past the previous force, when the loop is behind; half a
+period for ``udp://``), else holding the last one (a *stale* reading;
+``sim://``, stepped by the forces, waits 25 periods, so that its run stays
+the offline one when the device is late); it waits for the world if it must
+(``ready``), steps and sends the force. :func:`realtime` puts every thread
+of the process under ``SCHED_FIFO`` where the system allows it (priority 10;
+the simulated device 5, the world 2); without it a 1 ms Python loop on the
+loaded machine woke over 1 ms late on 28 % of its ticks, with it on 0.2 %.
+
+A tick whose force leaves more than one period after it was due is a
 *deadline miss*: a device keeping its own clock would have held the old
 force through a whole sample. Misses are split by cause
-(:meth:`LoopResult.miss_causes`): the loop's own (its step overran), the
-device's (its reading came late) or scheduling (the tick woke late: the
-process was not run). On a loaded
-virtual machine the second dominates: a bare real-time Python loop of 1 ms
-ticks on the 2-core machine at load 12 woke more than 1 ms late on 2.7 % of
-its ticks (the hypervisor's steal time, which the report gives as
-``steal_ms``), which no design inside the process can prevent. When the loop is behind it steps every
-elapsed sample in turn, each with its own reading, until it is on time
-again. Counted and reported, never hidden: deadline misses, stale readings,
-lost, reordered and foreign datagrams, the wake-up lateness (jitter) and
-the latency of every tick. A device silent for ``dead_after`` (50 ms by
-default) stops the loop with :attr:`LoopResult.stopped` saying so; what was
-recorded is kept.
+(:meth:`LoopResult.miss_causes`): *stolen* when the hypervisor's steal time
+moved during the run of misses (:class:`StealClock`): this virtual machine
+is frozen whole, both CPUs, for 2 to 30 ms at times under load, and a bare
+real-time loop with no work at all then misses 1.5 % of its ticks; else the
+loop's own (its step overran), the device's (its reading came late), the
+world's (its anchor came late) or scheduling (the tick woke late). When the
+loop is behind it steps every elapsed sample in turn, each with its own
+reading, until it is on time again. Counted and reported, never hidden:
+deadline misses, stale readings, lost, reordered and foreign datagrams, the
+wake-up lateness (jitter) and the latency of every tick. A device silent for
+``dead_after`` (50 ms by default) stops the loop with
+:attr:`LoopResult.stopped` saying so; what was recorded is kept.
 """
 
 from __future__ import annotations
@@ -64,7 +85,16 @@ import numpy as np
 
 from haptics import live_protocol as proto
 
-__all__ = ["REALTIME_PRIORITY", "Link", "LinkError", "LoopResult", "realtime", "run", "synchronous_dispatch"]
+__all__ = [
+    "REALTIME_PRIORITY",
+    "Link",
+    "LinkError",
+    "LoopResult",
+    "StealClock",
+    "realtime",
+    "run",
+    "synchronous_dispatch",
+]
 
 REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the loop's thread, where the system allows it
 
@@ -183,11 +213,14 @@ class LoopResult:
     Attributes:
       records: ``(n_done, width)`` the step's output per tick (its first ``n_dof`` values: the force sent).
       readings: ``(n_done, n_dof)`` the reading each tick used; ``seq``: its sample number.
-      wake_late, waited, latency, compute: ``(n_done,)`` seconds: the tick's start after it was due, its
-        wait for the reading, the force's departure after it was due, the step call's duration.
+      wake_late, waited, latency, compute, world_wait: ``(n_done,)`` seconds: the tick's start after it was
+        due, its wait for the reading, the force's departure after it was due, the step's duration, its wait
+        for the world ahead.
       n_samples: the ticks asked for; ``period``: s.
       deadline_misses, stale_readings, lost, reordered, foreign: counts.
       last_seq: the newest reading's sample number (-1: none).
+      steal, steal_before: ``(n_done,)`` the hypervisor's steal time so far after each tick, and before the
+        first (s, :class:`StealClock`).
       steal_ms: CPU time the hypervisor took from this machine's CPUs during the run (ms, all CPUs
         together; ``None`` where ``/proc/stat`` does not say).
       silent_at_stop: seconds the device had been silent when the loop stopped early (else ``None``).
@@ -202,6 +235,7 @@ class LoopResult:
     waited: np.ndarray
     latency: np.ndarray
     compute: np.ndarray
+    world_wait: np.ndarray
     n_samples: int
     period: float
     deadline_misses: int
@@ -210,6 +244,8 @@ class LoopResult:
     reordered: int
     foreign: int
     last_seq: int
+    steal: np.ndarray
+    steal_before: float
     steal_ms: float | None
     silent_at_stop: float | None
     stopped: str | None
@@ -219,23 +255,35 @@ class LoopResult:
     def n_done(self) -> int:
         return int(self.records.shape[0])
 
-    def miss_causes(self):
-        """``(by the loop, by the device, by scheduling)``: deadline misses split by cause.
+    def miss_causes(self, settle: int = 10):
+        """``(by the loop, by the device, by scheduling, by the world, stolen)``: deadline misses by cause.
 
-        A run of consecutive misses (a catch-up) has the cause of its first tick: *scheduling* when it woke
-        more than half a period late (the process was not run: other load, or the hypervisor's steal);
-        *the device* when it waited more than half a period for its reading; else *the loop* (its step
-        overran the period).
+        A run of consecutive misses (a catch-up) has one cause: *stolen* when the hypervisor's steal time
+        moved between the tick before the run and ``settle`` ticks after it (the machine itself was not
+        run: no process in it could keep time; the kernel accounts a steal up to one scheduler tick late,
+        hence ``settle``); else the cause of its first tick: *scheduling* when it woke more than half a
+        period late (the loop's process was not run); *the device* when it waited more than half a period
+        for its reading; *the world* when it waited more than half a period for the world ahead; else *the
+        loop* (its step overran the period).
         """
         late = self.latency > self.period
-        causes = [0, 0, 0]
+        causes = [0, 0, 0, 0, 0]
         cause = 0
+        steal = np.concatenate([[self.steal_before], self.steal])
         for k in np.flatnonzero(late):
             if k == 0 or not late[k - 1]:
-                if self.wake_late[k] > 0.5 * self.period:
+                end = k
+                while end + 1 < late.size and late[end + 1]:
+                    end += 1
+                after = steal[min(end + 1 + settle, steal.size - 1)]
+                if after > steal[k]:  # steal[k]: after tick k - 1
+                    cause = 4
+                elif self.wake_late[k] > 0.5 * self.period:
                     cause = 2
                 elif self.waited[k] > 0.5 * self.period:
                     cause = 1
+                elif self.world_wait[k] > 0.5 * self.period:
+                    cause = 3
                 else:
                     cause = 0
             causes[cause] += 1
@@ -249,8 +297,7 @@ class LoopResult:
         def pct(a, q):
             return float(np.percentile(a, q) * us) if a.size else None
 
-        busy = float(np.sum(self.compute))
-        own, dev, sched = self.miss_causes()
+        own, dev, sched, world, stolen = self.miss_causes()
         return {
             "rate_hz": 1.0 / self.period,
             "samples": self.n_samples,
@@ -260,6 +307,11 @@ class LoopResult:
             "deadline_misses_by_loop": own,
             "deadline_misses_by_device": dev,
             "deadline_misses_by_scheduling": sched,
+            "deadline_misses_by_world": world,
+            "deadline_misses_stolen": stolen,
+            "deadline_miss_fraction_unstolen": (self.deadline_misses - stolen) / n,
+            "world_late_ticks": int(np.count_nonzero(self.world_wait > 0)),
+            "world_wait_max_us": pct(self.world_wait, 100),
             "steal_ms": self.steal_ms,
             "stale_readings": self.stale_readings,
             "lost_datagrams": self.lost,
@@ -273,20 +325,39 @@ class LoopResult:
             "latency_p99_us": pct(self.latency, 99),
             "step_p50_us": pct(self.compute, 50),
             "step_p99_us": pct(self.compute, 99),
-            "world_realtime_factor": self.n_done * self.period / busy if busy > 0 else None,
             "silent_ms_at_stop": None if self.silent_at_stop is None else 1e3 * self.silent_at_stop,
             "stopped": self.stopped,
         }
 
 
-def _steal():
-    """Seconds of steal time of all CPUs so far (``/proc/stat``), or ``None``."""
-    try:
-        with open("/proc/stat") as f:
-            fields = f.readline().split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return None
+class StealClock:
+    """The hypervisor's steal time of all this machine's CPUs so far (``/proc/stat``, s; ``nan`` where unknown).
+
+    Read once a tick after the force is sent (9 us): the file is kept open and only its first line read.
+    Its unit is the kernel's clock tick (10 ms), and the kernel accounts a steal at its next scheduler tick
+    (4 ms at 250 Hz), so a window of ticks sees a freeze of the machine of a few ms with good odds, not
+    every one (a 3 ms freeze of both CPUs moves the count with odds of about 60 %).
+    """
+
+    def __init__(self):
+        self.unit = 1.0 / os.sysconf("SC_CLK_TCK")
+        try:
+            self.fd = os.open("/proc/stat", os.O_RDONLY)
+        except OSError:
+            self.fd = None
+
+    def read(self) -> float:
+        if self.fd is None:
+            return float("nan")
+        try:
+            return int(os.pread(self.fd, 160, 0).split(b"\n", 1)[0].split()[8]) * self.unit
+        except (OSError, IndexError, ValueError):
+            return float("nan")
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
 
 
 def _wait(rx, target, spin, dead_after):
@@ -316,6 +387,7 @@ def run(
     dead_after=0.05,
     spin=3e-4,
     hold_after=None,
+    ready=None,
 ):
     """Run the loop for ``n_samples`` ticks (see the module docstring).
 
@@ -330,21 +402,24 @@ def run(
       spin: seconds before each tick spent spinning rather than sleeping.
       hold_after: seconds past the tick (or past the previous force) after which a reading that has not come is
         held (a stale reading); ``None``: until the device is taken for dead.
+      ready: ``ready(k) -> bool``: whether ``step`` has what tick ``k`` needs (the world ahead's anchor); the
+        tick waits for it (``world_wait``), at most ``dead_after``, after which the loop stops. ``None``: always.
     """
     rx = link.receiver
     T = 1.0 / rate
     n_dof = rx.n_dof
     last = np.asarray(first, np.float32)
     records, readings, seqs = [], [], []
-    wake_late = np.zeros(n_samples)
-    waited = np.zeros(n_samples)
-    latency = np.zeros(n_samples)
-    compute = np.zeros(n_samples)
+    # every page written now (np.zeros maps them lazily: a page fault at a tick)
+    wake_late, waited, latency, compute, world_wait = np.full((5, n_samples), 0.0)
     misses = stale = 0
+    world_stuck = None
     stopped = silent = None
     sent = t0
     rx.arrival = max(rx.arrival, t0)  # the device waits for the first force: its silence until then is ours
-    steal0 = _steal()
+    clock = StealClock()
+    steal = np.full(n_samples, np.nan)
+    steal0 = clock.read()
     gc_was = gc.isenabled()
     gc.disable()
     try:
@@ -367,14 +442,26 @@ def run(
             if rx.seq < k:
                 stale += 1
             reading = rx.position.astype(np.float32)
+            w0 = time.perf_counter()
+            behind = ready is not None and not ready(k)
+            if behind:
+                while not ready(k):
+                    if time.perf_counter() - w0 > dead_after:
+                        world_stuck = k
+                        break
+                    time.sleep(2e-5)
+                if world_stuck is not None:
+                    break
             c0 = time.perf_counter()
             state, out = step(state, reading, last)
             c1 = time.perf_counter()
             link.send(proto.FORCE, k, c1 - t0, out[:n_dof])
             sent = time.perf_counter()
-            wake_late[k], waited[k], latency[k], compute[k] = wake - due, c0 - wake, sent - due, c1 - c0
+            wake_late[k], waited[k], latency[k], compute[k] = wake - due, w0 - wake, sent - due, c1 - c0
+            world_wait[k] = c0 - w0 if behind else 0.0
             if sent - due > T:
                 misses += 1
+            steal[k] = clock.read()
             records.append(out)
             readings.append(reading)
             seqs.append(rx.seq)
@@ -382,7 +469,12 @@ def run(
         n_done = len(records)
         if n_done < n_samples:
             silent = time.perf_counter() - rx.arrival
-            if rx.bye:
+            if world_stuck is not None:
+                stopped = (
+                    f"the world fell behind: nothing for sample {world_stuck} within {1e3 * dead_after:.0f} ms; "
+                    f"the loop stopped at sample {n_done} of {n_samples}"
+                )
+            elif rx.bye:
                 stopped = f"{link.uri}: the device said bye at sample {n_done} of {n_samples}"
             else:
                 stopped = (
@@ -392,6 +484,8 @@ def run(
     finally:
         if gc_was:
             gc.enable()
+        steal_end = clock.read()
+        clock.close()
     n_done = len(records)
     width = records[0].size if records else n_dof
     return LoopResult(
@@ -402,6 +496,7 @@ def run(
         waited=waited[:n_done],
         latency=latency[:n_done],
         compute=compute[:n_done],
+        world_wait=world_wait[:n_done],
         n_samples=n_samples,
         period=T,
         deadline_misses=misses,
@@ -411,7 +506,9 @@ def run(
         foreign=rx.foreign,
         last_seq=rx.seq,
         silent_at_stop=silent,
-        steal_ms=None if steal0 is None or _steal() is None else 1e3 * (_steal() - steal0),
+        steal=steal[:n_done],
+        steal_before=steal0,
+        steal_ms=None if not np.isfinite(steal_end - steal0) else 1e3 * (steal_end - steal0),
         stopped=stopped,
         state=state,
     )

@@ -71,24 +71,35 @@ class PassivityController:
         held = jnp.zeros((n, device.n_modules), dtype)  # the last commands, oldest first
         return (self.inner.init(device, dtype), (zero, zero, held, jnp.zeros(n, dtype)))
 
-    def render(self, state, reading, velocity):
-        inner_state, (energy, dissipated, held, pending) = state
-        inner_state, force, info = self.inner.render(inner_state, reading, velocity)
+    def control(self, pc_state, force, velocity, xp=jnp):
+        """One sample of the observer and the damper: ``(pc_state, command, (energy, alpha, dissipated))``.
+
+        ``pc_state`` is the second half of :meth:`init`'s state; ``force`` the renderer's command, ``velocity``
+        the handle's backward difference. ``xp`` is the array module: ``jax.numpy`` in a traced renderer,
+        ``numpy`` in the live device loop (:mod:`haptics.live`), the same arithmetic in the same dtype.
+        """
+        energy, dissipated, held, pending = pc_state
         T = self.period
         # the period that just ended ran under the command of `delay` samples before it
-        b_d = jnp.asarray(self.device_damping, velocity.dtype)
-        energy = energy - T * jnp.sum(held[0] * velocity) + T * jnp.sum(b_d * velocity * velocity)
+        b_d = xp.asarray(self.device_damping, velocity.dtype)
+        energy = energy - T * xp.sum(held[0] * velocity) + T * xp.sum(b_d * velocity * velocity)
         pending = pending[1:]  # that command's damping is now in the observed energy
-        expected = energy + jnp.sum(pending)
-        v2 = jnp.sum(velocity * velocity)
+        expected = energy + xp.sum(pending)
+        v2 = xp.sum(velocity * velocity)
         moving = v2 > self.rest_speed**2
-        alpha = jnp.where(moving & (expected < 0), -expected / (T * jnp.where(moving, v2, 1.0)), 0.0)
-        alpha = alpha * self.gain if self.enabled else jnp.zeros_like(alpha)
-        damper = jnp.clip(-alpha * velocity, -self.max_force, self.max_force)
-        spent = -T * jnp.sum(damper * velocity)  # >= 0: what the damper is to take out of the handle
+        alpha = xp.where(moving & (expected < 0), -expected / (T * xp.where(moving, v2, 1.0)), 0.0)
+        alpha = (alpha * self.gain if self.enabled else xp.zeros_like(alpha)).astype(velocity.dtype)
+        damper = xp.clip(-alpha * velocity, -self.max_force, self.max_force)
+        spent = -T * xp.sum(damper * velocity)  # >= 0: what the damper is to take out of the handle
         command = force + damper
-        held = jnp.concatenate([held[1:], command[None]], axis=0)
-        pending = jnp.concatenate([pending, spent[None]])
+        held = xp.concatenate([held[1:], command[None]], axis=0)
+        pending = xp.concatenate([pending, xp.reshape(spent, (1,))])
         dissipated = dissipated + spent
+        return (energy, dissipated, held, pending), command, (energy, alpha, dissipated)
+
+    def render(self, state, reading, velocity):
+        inner_state, pc_state = state
+        inner_state, force, info = self.inner.render(inner_state, reading, velocity)
+        pc_state, command, (energy, alpha, dissipated) = self.control(pc_state, force, velocity)
         info = dict(info, observer_energy=energy, pc_damping=alpha, pc_dissipated=dissipated)
-        return (inner_state, (energy, dissipated, held, pending)), command, info
+        return (inner_state, pc_state), command, info

@@ -107,8 +107,12 @@ class _Sim:
         self.k = 0  # the next sample to integrate
         self.records, self.forces = [], []
         self.held_forces = self.stale_forces = 0
-        # compile now, before the port is announced, so the loop never waits for it
-        jax.block_until_ready(self.step(self.state, self.energy, self.force, self.gesture[0], self.gesture[0]))
+        # compile now, before the port is announced, so the loop never waits for it; the first calls of a
+        # compiled program allocate, so a few are made (on the initial state, their results dropped)
+        state, energy = self.state, self.energy
+        for _ in range(3):
+            state, energy, flat = self.step(state, energy, self.force, self.gesture[0], self.gesture[0])
+            np.asarray(flat)
 
     def g(self, k):
         return self.gesture[min(k, len(self.gesture) - 1)]

@@ -1,15 +1,20 @@
 """Live teleoperation: a device (or ``sim://``) drives a scenario's first target at the haptic rate, in real time.
 
 The world is :class:`planning.teleop.WorldEnvironment` behind the virtual
-coupling (:class:`haptics.coupling.Teleoperation`), the renderer wrapped in
-the passivity controller (:class:`haptics.live_passivity.PassivityController`,
-on by default), stepped one compiled call per haptic sample by the loop of
-:mod:`haptics.live` (why one call per sample: that module's docstring).
-:class:`LiveWorld` is that renderer and its compiled step; :func:`live` runs
-it against a device URI and returns a :class:`~planning.teleop.TeleopResult`
+coupling (:class:`haptics.coupling.Teleoperation`), split at the device port
+(:class:`haptics.live_coupling.SplitCoupling`, the world's anchor
+:data:`WORLD_LAG` samples behind) and wrapped in the passivity controller
+(:class:`haptics.live_passivity.PassivityController`, on by default). The
+world's half runs ahead in a process of its own (this module's :func:`main`,
+``python -m planning.live CONFIG``, started by
+:class:`haptics.live_world.WorldAhead`), compiled in blocks of
+:data:`WORLD_BLOCK` samples; the device's half (:class:`DeviceSide`, numpy)
+is the step of the loop of :mod:`haptics.live` (why: that module's
+docstring). :class:`LiveWorld` holds both halves; :func:`live` runs them
+against a device URI and returns a :class:`~planning.teleop.TeleopResult`
 (the record ``physplan haptics teleop`` writes) with the loop's figures;
-:func:`offline` is the synchronous co-simulation of the same renderer and
-gesture, the reference a ``sim://`` run reproduces.
+:func:`offline` is the synchronous co-simulation of the same renderer (the
+same lag) and gesture, the reference a ``sim://`` run reproduces.
 
 With ``sim://`` the trace's hand side (``handle``, ``intended``,
 ``felt_force``, ``actuator_force``, ``energy``) is the simulated device's own
@@ -36,10 +41,12 @@ from haptics import coupling as coupling_lib
 from haptics import device as device_lib
 from haptics import live as live_lib
 from haptics import live_protocol as proto
+from haptics import live_world
+from haptics.live_coupling import SplitCoupling
 from haptics.live_passivity import PassivityController
 from planning.teleop import TeleopResult, WorldEnvironment
 
-__all__ = ["SIM_HOLD", "LiveWorld", "live", "offline", "sim_gesture"]
+__all__ = ["SIM_HOLD", "WORLD_BLOCK", "WORLD_LAG", "DeviceSide", "LiveWorld", "live", "main", "offline", "sim_gesture"]
 
 #: periods the loop waits for a reading of ``sim://`` before holding the last one (at most half of
 #: ``dead_after``). The simulated device is stepped by the forces (lockstep), so waiting keeps the run the
@@ -47,67 +54,119 @@ __all__ = ["SIM_HOLD", "LiveWorld", "live", "offline", "sim_gesture"]
 #: lost datagram then costs this long. A device with its own clock (``udp://``) gets half a period.
 SIM_HOLD = 25
 
-_PAIRS = ("command", "coupling_force", "target", "device_target", "world_force")
+#: samples per compiled call of the world's process: 8 samples cost 71 us a sample (571 us a call) against
+#: 253 us for one sample alone (measured, ``bench_haptics.py`` case ``dispatch``), 7 % of a core
+WORLD_BLOCK = 8
+#: samples by which the world's anchor lags the device's force: a block's last reading is sent at the block's
+#: last tick, so the anchors of a block are all there ``WORLD_BLOCK`` ticks later plus the block's time; two
+#: blocks leave the world a whole block (8 ms) of slack. 16 ms keeps the free coupling passive
+#: (:meth:`haptics.live_coupling.SplitCoupling.lag_margin`: 0.40 of the 0.50 N*s/m of the handle's damping on
+#: the corridor, against 0.44 without lag; 64 samples would make it active)
+WORLD_LAG = 16
+
+_WORLD = ("anchor", "target", "coupling_force", "world_force", "device_target")
+_DEVICE = ("command",)
 _SCALARS = ("observer_energy", "pc_damping", "pc_dissipated")
 
 
 class LiveWorld:
-    """The renderer of a live run and its step, compiled once (static).
+    """The split renderer of a live run: the world's half (compiled in blocks) and the device's half (numpy).
 
     Args:
       world: the :class:`~planning.world.World`.
       device: the :class:`~haptics.device.Device` (2 DOF).
       workspace, coupling: as for :func:`planning.teleop.teleop`.
       passivity: the passivity controller damps (``False``: it only observes).
+      lag: samples the world's anchor lags (:mod:`haptics.live_coupling`).
+
+    Attributes:
+      renderer: the whole renderer (the split coupling inside the passivity controller), for the offline run.
+      world_layout: ``{name: slice}`` of a world sample's output vector; ``width`` its size.
     """
 
-    def __init__(self, world, device, workspace, coupling, *, passivity=True):
+    def __init__(self, world, device, workspace, coupling, *, passivity=True, lag=WORLD_LAG):
         self.world = world
         self.device = device
+        self.lag = int(lag)
         self.env = WorldEnvironment(world)
         self.tele = coupling_lib.Teleoperation(device, self.env, workspace, coupling)
-        self.renderer = PassivityController(self.tele.renderer(), device, enabled=passivity)
+        self.split = SplitCoupling(self.tele, self.lag)
+        self.renderer = PassivityController(self.split, device, enabled=passivity)
         self.dtype = world.dtype
         n_veh = len(np.asarray(world.vehicle.masses))
-        sizes = [(name, 2) for name in _PAIRS] + [(name, 1) for name in _SCALARS] + [("vehicle", n_veh * world.dim)]
-        self.layout, at = {}, 0
+        sizes = [(name, 2) for name in _WORLD] + [("vehicle", n_veh * world.dim)]
+        self.world_layout, at = {}, 0
         for name, size in sizes:
-            self.layout[name] = slice(at, at + size)
+            self.world_layout[name] = slice(at, at + size)
             at += size
         self.width = at
         T = device.period
 
-        def step(state, reading, last):
-            state, force, info = self.renderer.render(state, reading, (reading - last) / T)
-            info = dict(info, command=force, vehicle=self.env.vehicle_positions(info["environment"]))
+        def sample(state, reading, last):
+            state, anchor, info = self.split.world_sample(state, reading, (reading - last) / T)
+            info = dict(info, anchor=anchor, vehicle=self.env.vehicle_positions(info["environment"]))
             return state, jnp.concatenate([jnp.ravel(info[name]) for name, _ in sizes])
 
-        self.sample = step  # traceable: (state, reading, last reading) -> (state, out)
-        # called as a jit, not .lower().compile(): jit's call path is the fast one; the state is donated
-        self.compiled = jax.jit(step, donate_argnums=0)
-        r = np.zeros(device.n_modules, np.float32)
-        t0 = time.perf_counter()
-        jax.block_until_ready(self.compiled(self.init(r), r, r))
-        self.compile_s = time.perf_counter() - t0
+        def block(state, readings, last):
+            def body(carry, r):
+                st, prev = carry
+                st, out = sample(st, r, prev)
+                return (st, r), out
+
+            (state, last), outs = jax.lax.scan(body, (state, last), readings)
+            return state, last, outs
+
+        self.sample = sample  # traceable: (world state, reading, last reading) -> (state, out)
+        self.block = block  # traceable: (world state, (m, n_dof) readings, last reading) -> (state, last, outs)
 
     def init(self, reading):
         """The renderer's state with the target at the image of the handle ``reading`` (m)."""
         self.tele.start = np.asarray(self.tele.workspace.to_world(jnp.asarray(reading, self.dtype)), np.float64)
-        state = self.renderer.init(self.device, self.dtype)
-        return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state)  # one buffer per leaf: donated
+        return self.renderer.init(self.device, self.dtype)
 
-    def step(self, state, reading, last):
-        """One sample: ``(state, out)``, ``out`` a float32 numpy vector laid out as :attr:`layout`."""
-        state, out = self.compiled(state, reading, last)
-        return state, np.asarray(out)
+    def world_init(self, reading):
+        """The world's half of the state (the proxy and the world) for a first ``reading``."""
+        (inner, _), _ = self.init(reading)
+        return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), inner)  # one buffer per leaf: donated
 
-    def split(self, records):
-        """``{name: (n, ...) array}`` of stacked step outputs."""
-        out = {name: records[:, s] for name, s in self.layout.items()}
-        for name in _SCALARS:
-            out[name] = out[name][:, 0]
+    def split_world(self, records):
+        """``{name: (n, ...) array}`` of stacked world outputs."""
+        out = {name: records[:, s] for name, s in self.world_layout.items()}
         out["vehicle"] = out["vehicle"].reshape(len(records), -1, self.world.dim)
         return out
+
+
+class DeviceSide:
+    """The device loop's step: the coupling from the latest reading and the world's lagged anchor, the passivity
+    controller, in numpy; the reading then goes to the world ahead (:class:`haptics.live_world.WorldAhead`).
+
+    ``step(state, reading, last) -> (state, out)`` (the interface of :func:`haptics.live.run`), ``out`` the
+    command then ``observer_energy``, ``pc_damping``, ``pc_dissipated``; ``ready(k)``: the world's anchor of
+    sample ``k - lag`` is in.
+    """
+
+    def __init__(self, lw: LiveWorld, world_ahead, first):
+        (_, ring), pc_state = lw.init(first)
+        self.a0 = np.asarray(ring[0])
+        self.state = (0, tuple(np.asarray(x) for x in pc_state))
+        self.lw, self.world = lw, world_ahead
+        self.anchors = world_ahead.anchors.view(np.ndarray)  # rows of a plain array: no memmap object per tick
+        self.dtype = np.dtype(lw.dtype)
+        self.lag = lw.lag
+        self.T = self.dtype.type(lw.device.period)
+
+    def ready(self, k: int) -> bool:
+        return k < self.lag or self.world.published() > k - self.lag
+
+    def step(self, state, reading, last):
+        k, pc_state = state
+        reading, last = reading.astype(self.dtype), last.astype(self.dtype)
+        velocity = (reading - last) / self.T
+        anchor = self.anchors[k - self.lag] if k >= self.lag else self.a0
+        force = self.lw.split.handle_force(reading, velocity, anchor, xp=np)
+        pc_state, command, scalars = self.lw.renderer.control(pc_state, force, velocity, xp=np)
+        self.world.send(k, reading)
+        return (k + 1, pc_state), np.concatenate([command, np.asarray(scalars, self.dtype)])
 
 
 def sim_gesture(gesture, device, seconds):
@@ -133,7 +192,7 @@ def offline(lw: LiveWorld, samples, hand):
     g = jnp.asarray(samples, lw.dtype)
     run = jax.jit(lambda gs, hh: coupling_lib.cosimulate(lw.device, lw.renderer, gs, hand=hh))
     _, state, trace = run(g, hand)
-    metrics = lw.env.finalize(state[0][2])
+    metrics = lw.env.finalize(state[0][0][2])  # ((teleop state, anchors), passivity state): the world's
     return {k: np.asarray(v) for k, v in trace.items() if k != "environment"}, metrics
 
 
@@ -211,45 +270,64 @@ def _hand_side(device_trace, loop, split, n):
     return out
 
 
-def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout):
-    """Start the device (``sim://``), greet it, run the loop: ``(loop, wall s, real-time granted, device trace)``."""
+def _world_config(lw: LiveWorld):
+    """What the world's process rebuilds the world from (its scenario, built with :func:`build_world`'s defaults)."""
+    return {
+        "scenario": lw.world.scenario,
+        "device": lw.device,
+        "workspace": lw.tele.workspace,
+        "coupling": lw.tele.coupling,
+        "lag": lw.lag,
+        "x64": bool(jax.config.jax_enable_x64),
+    }
+
+
+def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block):
+    """Start the world ahead and the device (``sim://``), greet it, run the loop.
+
+    Returns ``(loop, wall s, real-time granted, device trace, world record)``.
+    """
     device = lw.device
-    zero = np.zeros(device.n_modules, np.float32)
-    warm = lw.init(zero)
-    for _ in range(3):  # the first calls of a compiled program allocate; not in the loop
-        warm, _ = lw.step(warm, zero, zero)
+    ahead = live_world.WorldAhead(
+        "planning.live", _world_config(lw), n=n, n_dof=device.n_modules, dtype=lw.dtype, block=block
+    )
     sim = None
-    if samples is not None:
-        sim = _SimDevice(lw, uri, samples, hand, startup_timeout=120.0)
-        host, port = "127.0.0.1", sim.port
-    else:
-        host, port = uri.host, uri.port
     try:
+        if samples is not None:
+            sim = _SimDevice(lw, uri, samples, hand, startup_timeout=120.0)
+            host, port = "127.0.0.1", sim.port
+        else:
+            host, port = uri.host, uri.port
+        ahead.wait_ready(startup_timeout=120.0)
         link = live_lib.Link(host, port, device.n_modules, local_port=local_port, uri=device_uri)
         try:
             first, _ = link.hello(device.haptic_rate, connect_timeout if sim is None else 30.0)
-            state = lw.init(first)
+            ahead.begin(first)  # the world takes its initial state before the clock starts (the device waits)
+            side = DeviceSide(lw, ahead, first)
             with live_lib.realtime() as granted:
                 t0 = time.perf_counter()
                 loop = live_lib.run(
                     link,
-                    lw.step,
-                    state,
+                    side.step,
+                    side.state,
                     first,
                     rate=device.haptic_rate,
                     n_samples=n,
                     t0=t0,
                     dead_after=dead_after,
                     hold_after=min(SIM_HOLD * device.period, 0.5 * dead_after) if sim else 0.5 * device.period,
+                    ready=side.ready,
                 )
                 wall = time.perf_counter() - t0
         finally:
             link.close()
+        record = ahead.finish()
         device_trace = sim.finish() if sim is not None else {}
     finally:
+        ahead.stop()
         if sim is not None:
             sim.stop()
-    return loop, wall, granted, device_trace
+    return loop, wall, granted, device_trace, record
 
 
 def live(
@@ -267,35 +345,47 @@ def live(
     local_port=0,
     connect_timeout=2.0,
     record_every=10,
+    lag=WORLD_LAG,
+    block=WORLD_BLOCK,
 ):
-    """Run the live loop against ``device_uri`` for ``seconds``: ``(TeleopResult, loop stats, device trace)``.
+    """Run the live loop against ``device_uri`` for ``seconds``: ``(TeleopResult, loop stats, loop result)``.
 
     ``gesture`` (a handle-frame :class:`~haptics.operator.Gesture`) and
-    ``hand`` are the simulated operator of ``sim://``. The result's summary
-    gains the loop's figures under ``live`` (:meth:`haptics.live.LoopResult.stats`).
+    ``hand`` are the simulated operator of ``sim://``. The world is stepped
+    by a process of its own (:mod:`haptics.live_world`), rebuilt there from
+    ``world.scenario``, in blocks of ``block`` samples, its anchor ``lag``
+    samples behind the device's force. The result's summary gains the loop's
+    figures under ``live`` (:meth:`haptics.live.LoopResult.stats`).
 
     Raises:
       haptics.live_protocol.URIError: a bad URI.
       haptics.live.LinkError: the device cannot be reached, or a port is in use.
-      ValueError: the gesture leaves the stroke, or the device does not fit the world.
+      haptics.live_world.WorldError: the world's process failed.
+      ValueError: the gesture leaves the stroke, the device does not fit the world, or ``lag < block``.
     """
     uri = proto.parse_uri(device_uri)
+    if not 1 <= block <= lag:
+        raise ValueError(f"the world's block ({block} samples) must be 1 .. lag ({lag} samples)")
     n = int(round(seconds * device.haptic_rate))
-    lw = LiveWorld(world, device, workspace, coupling, passivity=passivity)
+    lw = LiveWorld(world, device, workspace, coupling, passivity=passivity, lag=lag)
     samples = None
     if uri.scheme == "sim":
         if gesture is None:
             raise ValueError("sim:// needs the simulated operator's gesture")
         samples = sim_gesture(gesture, device, seconds)
-    loop, wall, granted, device_trace = _run(
-        lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout
+    loop, wall, granted, device_trace, record = _run(
+        lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block
     )
     if loop.n_done == 0:
         raise live_lib.LinkError(f"{device_uri}: the device stopped before the first sample: {loop.stopped}")
-    split = lw.split(loop.records)
     done = loop.n_done
+    split = lw.split_world(record["outs"][:done])
+    dev_out = loop.records
+    split["command"] = dev_out[:, : device.n_modules]
+    for i, name in enumerate(_SCALARS):
+        split[name] = dev_out[:, device.n_modules + i]
     trace = dict(_hand_side(device_trace, loop, split, done))
-    trace.update({name: split[name] for name in ("target", "device_target", "world_force", *_SCALARS)})
+    trace.update({name: split[name] for name in ("target", "device_target", "world_force", "anchor", *_SCALARS)})
     trace["command"] = split["command"]
     trace["reading"] = loop.readings
     trace["reading_seq"] = loop.seq
@@ -304,17 +394,97 @@ def live(
     rec = max(1, int(record_every))
     trace["vehicle"] = split["vehicle"][rec - 1 :: rec]
     trace["vehicle_time"] = trace["time"][rec - 1 :: rec]
-    metrics = lw.env.finalize(loop.state[0][2])
+    inner = lw.tele.init(device, lw.dtype)
+    leaves = [jnp.asarray(record[f"state_{i}"]) for i in range(len(jax.tree_util.tree_leaves(inner)))]
+    final = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(inner), leaves)
+    metrics = lw.env.finalize(final[2])
     margin = float(np.min(np.asarray(lw.tele.passivity_margin())))
-    result = TeleopResult(metrics, trace, device, workspace, coupling, margin, wall, lw.compile_s)
+    compile_s = float(record["compile_s"])
+    result = TeleopResult(metrics, trace, device, workspace, coupling, margin, wall, compile_s)
     stats = loop.stats()
+    busy = float(record["busy_s"])
     stats.update(
         device=device_uri,
         passivity_control=bool(passivity),
         realtime_priority=bool(granted),
-        pc_dissipated_j=float(split["pc_dissipated"][-1]) if done else 0.0,
-        min_observer_energy_j=float(np.min(split["observer_energy"])) if done else 0.0,
+        world_block=int(block),
+        world_lag=int(lag),
+        lag_passivity_margin=float(np.min(lw.split.lag_margin())),
+        world_samples=int(record["outs"].shape[0]),
+        world_realtime_factor=record["block_s"].size * block * device.period / busy if busy > 0 else None,
+        world_block_p99_us=float(np.percentile(record["block_s"], 99) * 1e6) if record["block_s"].size else None,
+        pc_dissipated_j=float(split["pc_dissipated"][-1]),
+        min_observer_energy_j=float(np.min(split["observer_energy"])),
     )
     if device_trace:
         stats["device_held_forces"], stats["device_stale_forces"] = (int(c) for c in device_trace["counts"])
     return result, stats, loop
+
+
+def _serve(lw: LiveWorld, feed, block_fn, one_fn):
+    """The world's loop: blocks as the readings come, the rest one by one once the loop closed the pipe."""
+    m = feed.block
+    outs, block_s = [], []
+    j = 0
+    first = feed.first()
+    if first is None:
+        return lw.world_init(np.zeros(lw.device.n_modules, lw.dtype)), np.zeros((0, lw.width), lw.dtype), np.zeros(0)
+    state = lw.world_init(first)
+    last = jnp.asarray(first)
+    jax.block_until_ready((state, last))
+    feed.started()
+    while True:
+        have = feed.wait(j + m)
+        while j + m <= have:
+            t0 = time.perf_counter()
+            state, last, out = block_fn(state, np.array(feed.readings[j : j + m]), last)
+            out = np.asarray(out)
+            block_s.append(time.perf_counter() - t0)
+            feed.publish(j, out[:, lw.world_layout["anchor"]])
+            outs.append(out)
+            j += m
+        if feed.closed:
+            break
+    for k in range(j, int(feed.counts[0])):  # the tail, after the loop: one sample a call
+        state, last, out = one_fn(state, np.array(feed.readings[k : k + 1]), last)
+        outs.append(np.asarray(out))
+    width = lw.width
+    return state, (np.concatenate(outs) if outs else np.zeros((0, width), lw.dtype)), np.asarray(block_s)
+
+
+def main(argv=None) -> int:
+    """The world's process (``python -m planning.live CONFIG``, started by :class:`haptics.live_world.WorldAhead`)."""
+    import gc
+
+    argv = sys.argv[1:] if argv is None else argv
+    with open(argv[0], "rb") as f:
+        config = pickle.load(f)  # written by the host process that started this one
+    live_lib.synchronous_dispatch()
+    if config["x64"]:
+        jax.config.update("jax_enable_x64", True)
+    from planning.world import build_world
+
+    world = build_world(config["scenario"])
+    lw = LiveWorld(world, config["device"], config["workspace"], config["coupling"], lag=config["lag"])
+    feed = live_world.WorldFeed(config)
+    t0 = time.perf_counter()
+    block_fn = jax.jit(lw.block, donate_argnums=0)
+    one_fn = jax.jit(lw.block, donate_argnums=0)
+    zero = np.zeros(lw.device.n_modules, lw.dtype)
+    for fn, size in ((block_fn, feed.block), (one_fn, 1)):
+        st, last = lw.world_init(zero), jnp.asarray(zero)
+        for _ in range(3):  # the first calls of a compiled program allocate; not in the loop
+            st, last, _ = fn(st, np.zeros((size, zero.size), lw.dtype), last)
+        jax.block_until_ready(st)
+    compile_s = time.perf_counter() - t0
+    print("READY", flush=True)
+    gc.disable()  # no collection pause in the middle of a block
+    with live_lib.realtime(live_world.WORLD_PRIORITY):
+        state, outs, block_s = _serve(lw, feed, block_fn, one_fn)
+    leaves = {f"state_{i}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))}
+    feed.write(dict(leaves, outs=outs, block_s=block_s, busy_s=np.sum(block_s), compile_s=compile_s))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

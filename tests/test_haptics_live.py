@@ -64,13 +64,19 @@ def test_sim_device_over_udp_runs_the_offline_cosimulation_in_real_time(tmp_path
     assert stats["lost_datagrams"] == 0 and stats["reordered_datagrams"] == 0 and stats["foreign_datagrams"] == 0
     # lockstep: every tick had its own reading (sim:// waits 25 periods for it), and the device every force
     assert stats["stale_readings"] == 0 and stats["device_held_forces"] == 0, stats
-    # Deadline misses are counted by cause and reported, not bounded here: a timed test is no gate on a
-    # shared 2-core virtual machine. The loop does not meet the 1 % reliably: 10 s runs on a quiet
-    # machine gave 1.3 % to 2.9 % misses in all, and 5 s runs of this test alone from 1.5 % to 18 %
-    # (benchmarks/bench_haptics.py --only live measures it). What is asserted is that every tick ran in
-    # lockstep (above) and that the misses are all accounted for.
-    causes = ("loop", "device", "scheduling")
-    assert stats["deadline_misses"] == sum(stats[f"deadline_misses_by_{c}"] for c in causes)
+    # Deadline misses: below the 1 %, those the design answers for. The loop's tick runs under
+    # SCHED_FIFO with no JAX in it (the world computes ahead in a process of its own), so what is left is the
+    # machine: this virtual machine's hypervisor freezes both its CPUs for 2 to 30 ms at times under load (a
+    # bare real-time Python loop doing nothing missed 1.5 % of its 1 ms ticks at load 11, all during steal
+    # time). A run of misses during which the steal time moved is counted apart (deadline_misses_stolen) and
+    # not bounded; the rest, by the loop, the device, the world or the guest's scheduling, is. Measured with
+    # the suite's other worker busy: see README, "The live loop". Every miss is accounted for.
+    causes = ("loop", "device", "scheduling", "world")
+    assert (
+        stats["deadline_misses"]
+        == sum(stats[f"deadline_misses_by_{c}"] for c in causes) + stats["deadline_misses_stolen"]
+    )
+    assert stats["deadline_misses"] - stats["deadline_misses_stolen"] < 0.01 * n, stats
     assert stats["passivity_control"] and stats["min_observer_energy_j"] >= 0.0
 
     world, config, coupling, workspace = corridor
