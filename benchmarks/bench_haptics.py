@@ -22,17 +22,21 @@ Two cases of the live loop (``physplan haptics live``), each in a process
 of its own (JAX's synchronous dispatch must be set before its first
 computation, :func:`haptics.live.synchronous_dispatch`):
 
-* ``dispatch``: the corridor's live step (coupling, world, passivity
-  controller) as one compiled call per sample from Python against a compiled
-  block of 16 samples: ``{"call_p50_us", "call_p99_us",
-  "block_per_sample_us", "dispatch_us"}`` over 3,000 calls, spaced 1 ms
-  apart like the loop's, under real-time priority where permitted (this
-  measurement decided the loop's architecture: :mod:`haptics.live`);
+* ``dispatch``: the corridor's world (coupling, proxy, train, monitor) as
+  one compiled call per sample against compiled blocks of
+  ``planning.live.WORLD_BLOCK`` samples (the world's process runs the
+  latter), and the device loop's numpy step (coupling and passivity
+  controller): ``{"call_p50_us", "call_p99_us", "call_cpu_us",
+  "block_per_sample_us", "block_cpu_per_sample_us", "device_step_p50_us",
+  ...}``, calls spaced like the loop's, under real-time priority where
+  permitted (this measurement decided the loop's architecture:
+  :mod:`haptics.live`);
 * ``live``: ``physplan haptics live --device sim:// --seconds 10`` at 1 kHz on
   the corridor: ``{"case": "live", "rate_hz", "seconds",
   "loop_jitter_p99_us", "deadline_miss_fraction", "world_realtime_factor",
-  ...}`` with the misses split by cause and the hypervisor's steal time
-  (targets: p99 jitter under 200 us, misses under 0.1 %).
+  ...}`` with the misses split by cause (``deadline_misses_stolen``: those
+  during the hypervisor's steal time) and the steal time (targets: p99
+  jitter under 200 us, misses under 0.1 %).
 """
 
 from __future__ import annotations
@@ -152,11 +156,11 @@ def dispatch_case(calls=3000):
             st, last = lw.world_init(zero), jax.numpy.asarray(zero)
             rs = np.zeros((size, 2), np.float32)
             for _ in range(3):
-                st, last, out = fn(st, rs, last)
+                st, last, out = fn(st, rs, last, size)
             wall, cpu = [], []
             for _ in range(n_calls):
                 t0, c0 = time.perf_counter(), time.thread_time()
-                st, last, out = fn(st, rs, last)
+                st, last, out = fn(st, rs, last, size)
                 np.asarray(out)
                 wall.append(1e6 * (time.perf_counter() - t0))
                 cpu.append(1e6 * (time.thread_time() - c0))
@@ -221,6 +225,7 @@ def live_case(seconds=10.0):
         "step_p99_us",
         "stale_readings",
         "realtime_priority",
+        "world_realtime_priority",
         "world_block",
         "world_lag",
         "world_block_p99_us",

@@ -107,17 +107,22 @@ class LiveWorld:
             info = dict(info, anchor=anchor, vehicle=self.env.vehicle_positions(info["environment"]))
             return state, jnp.concatenate([jnp.ravel(info[name]) for name, _ in sizes])
 
-        def block(state, readings, last):
-            def body(carry, r):
+        def block(state, readings, last, count):
+            def body(carry, xs):
                 st, prev = carry
-                st, out = sample(st, r, prev)
-                return (st, r), out
+                r, live = xs
+                new, out = sample(st, r, prev)
+                st = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, st)
+                return (st, jnp.where(live, r, prev)), out
 
-            (state, last), outs = jax.lax.scan(body, (state, last), readings)
+            live = jnp.arange(readings.shape[0]) < count
+            (state, last), outs = jax.lax.scan(body, (state, last), (readings, live))
             return state, last, outs
 
         self.sample = sample  # traceable: (world state, reading, last reading) -> (state, out)
-        self.block = block  # traceable: (world state, (m, n_dof) readings, last reading) -> (state, last, outs)
+        # traceable: (world state, (m, n_dof) readings, last reading, count) -> (state, last, outs): the first
+        # `count` readings stepped (the rest leave the state as it is: one program for the blocks and the tail)
+        self.block = block
 
     def init(self, reading):
         """The renderer's state with the target at the image of the handle ``reading`` (m)."""
@@ -407,6 +412,7 @@ def live(
         device=device_uri,
         passivity_control=bool(passivity),
         realtime_priority=bool(granted),
+        world_realtime_priority=bool(record["realtime"]),
         world_block=int(block),
         world_lag=int(lag),
         lag_passivity_margin=float(np.min(lw.split.lag_margin())),
@@ -421,8 +427,8 @@ def live(
     return result, stats, loop
 
 
-def _serve(lw: LiveWorld, feed, block_fn, one_fn):
-    """The world's loop: blocks as the readings come, the rest one by one once the loop closed the pipe."""
+def _serve(lw: LiveWorld, feed, block_fn):
+    """The world's loop: blocks as the readings come, the rest as a part block once the loop closed the pipe."""
     m = feed.block
     outs, block_s = [], []
     j = 0
@@ -437,7 +443,7 @@ def _serve(lw: LiveWorld, feed, block_fn, one_fn):
         have = feed.wait(j + m)
         while j + m <= have:
             t0 = time.perf_counter()
-            state, last, out = block_fn(state, np.array(feed.readings[j : j + m]), last)
+            state, last, out = block_fn(state, np.array(feed.readings[j : j + m]), last, m)
             out = np.asarray(out)
             block_s.append(time.perf_counter() - t0)
             feed.publish(j, out[:, lw.world_layout["anchor"]])
@@ -445,9 +451,12 @@ def _serve(lw: LiveWorld, feed, block_fn, one_fn):
             j += m
         if feed.closed:
             break
-    for k in range(j, int(feed.counts[0])):  # the tail, after the loop: one sample a call
-        state, last, out = one_fn(state, np.array(feed.readings[k : k + 1]), last)
-        outs.append(np.asarray(out))
+    tail = int(feed.counts[0]) - j  # after the loop: the readings short of a block
+    if tail > 0:
+        readings = np.zeros((m, lw.device.n_modules), lw.dtype)
+        readings[:tail] = feed.readings[j : j + tail]
+        state, last, out = block_fn(state, readings, last, tail)
+        outs.append(np.asarray(out)[:tail])
     width = lw.width
     return state, (np.concatenate(outs) if outs else np.zeros((0, width), lw.dtype)), np.asarray(block_s)
 
@@ -469,20 +478,18 @@ def main(argv=None) -> int:
     feed = live_world.WorldFeed(config)
     t0 = time.perf_counter()
     block_fn = jax.jit(lw.block, donate_argnums=0)
-    one_fn = jax.jit(lw.block, donate_argnums=0)
     zero = np.zeros(lw.device.n_modules, lw.dtype)
-    for fn, size in ((block_fn, feed.block), (one_fn, 1)):
-        st, last = lw.world_init(zero), jnp.asarray(zero)
-        for _ in range(3):  # the first calls of a compiled program allocate; not in the loop
-            st, last, _ = fn(st, np.zeros((size, zero.size), lw.dtype), last)
-        jax.block_until_ready(st)
+    st, last = lw.world_init(zero), jnp.asarray(zero)
+    for _ in range(3):  # the first calls of a compiled program allocate; not in the loop
+        st, last, _ = block_fn(st, np.zeros((feed.block, zero.size), lw.dtype), last, feed.block)
+    jax.block_until_ready(st)
     compile_s = time.perf_counter() - t0
     print("READY", flush=True)
     gc.disable()  # no collection pause in the middle of a block
-    with live_lib.realtime(live_world.WORLD_PRIORITY):
-        state, outs, block_s = _serve(lw, feed, block_fn, one_fn)
+    with live_lib.realtime(live_world.WORLD_PRIORITY) as granted:
+        state, outs, block_s = _serve(lw, feed, block_fn)
     leaves = {f"state_{i}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))}
-    feed.write(dict(leaves, outs=outs, block_s=block_s, busy_s=np.sum(block_s), compile_s=compile_s))
+    feed.write(dict(leaves, outs=outs, block_s=block_s, busy_s=np.sum(block_s), compile_s=compile_s, realtime=granted))
     return 0
 
 
