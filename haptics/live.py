@@ -3,9 +3,9 @@
 Architecture, decided by measurement (``benchmarks/bench_haptics.py``, cases
 ``dispatch`` and ``live``; 2-core Xeon VM, CPU seconds where the machine was
 loaded). The corridor's world (the train, its contacts and the monitor at
-1 ms, the coupling's proxy) costs 253 us of CPU as one compiled call per
-sample, nearly all of it JAX's dispatch of a state of 26 buffers, and 59 us
-a sample in compiled blocks of 8. One call per sample in the loop left
+1 ms, the coupling's proxy) costs 190-250 us of the calling thread's CPU
+as one compiled call per sample, nearly all of it JAX's dispatch of a state
+of 26 buffers, and 27-59 us a sample in compiled blocks of 8 (two runs). One call per sample in the loop left
 1.3-2.9 % deadline misses on a quiet machine: its calls took several ms now
 and then, and every such call is a late force. So the work is split at the
 device port (:mod:`haptics.live_coupling`):
@@ -21,7 +21,7 @@ device port (:mod:`haptics.live_coupling`):
   reading, renders the coupling from it and the world's anchor of sample
   ``k - lag`` (16), runs the passivity controller
   (:class:`~haptics.live_passivity.PassivityController`, the observer at the
-  device port), all in numpy (47 us median), sends the force, and hands the
+  device port), all in numpy (32-47 us median), sends the force, and hands the
   reading to the world. No JAX call is on its path.
 
 The lag is the price: the handle's spring is rendered at once, the proxy's

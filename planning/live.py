@@ -54,8 +54,9 @@ __all__ = ["SIM_HOLD", "WORLD_BLOCK", "WORLD_LAG", "DeviceSide", "LiveWorld", "l
 #: lost datagram then costs this long. A device with its own clock (``udp://``) gets half a period.
 SIM_HOLD = 25
 
-#: samples per compiled call of the world's process: 8 samples cost 71 us a sample (571 us a call) against
-#: 253 us for one sample alone (measured, ``bench_haptics.py`` case ``dispatch``), 7 % of a core
+#: samples per compiled call of the world's process: in blocks of 8 a sample costs 48-89 us (27-59 us of the
+#: calling thread's CPU) against 209-269 us (190-250 us) for one sample a call (``bench_haptics.py`` case
+#: ``dispatch``, two runs on the loaded machine): 5-9 % of a core
 WORLD_BLOCK = 8
 #: samples by which the world's anchor lags the device's force: a block's last reading is sent at the block's
 #: last tick, so the anchors of a block are all there ``WORLD_BLOCK`` ticks later plus the block's time; two

@@ -85,11 +85,14 @@ def test_sim_device_over_udp_runs_the_offline_cosimulation_in_real_time(tmp_path
     ref, metrics = live.offline(lw, live.sim_gesture(gesture, config.device, SECONDS), config.hand)
     with np.load(out / "trace.npz") as tr:
         trace = {k: tr[k] for k in tr.files}
-    # The same computation as the offline scan, sample by sample, in float32: the live host and the device
-    # run each sample as its own compiled program where the scan fuses them, so the roundings of fused
-    # multiply-adds may differ (measured: 1.4e-6 m on a target path of 1.5 m, 2.7e-7 N of 0.15 N felt). The
-    # vehicle's contacts can amplify a rounding, so the tolerances leave three decades: 1 mm on the
-    # target's world path (1e-3 of its 1.5 m), 1 um on the handle (its 1 um quantum) and 1 mN felt.
+    # The same computation as the offline scan of the same split renderer (the world's anchor 16 samples
+    # behind), in float32: the world runs blocks of 8 samples, the device loop's coupling and passivity
+    # controller run in numpy and the device one sample a program, where the scan fuses all, so roundings
+    # of fused multiply-adds differ (measured: 2.3e-6 m on a target path of 1.5 m, 3.4e-7 N of 0.17 N felt,
+    # 2e-9 m on the handle). The vehicle's contacts can amplify a rounding, so the tolerances leave three
+    # decades: 1 mm on the target's world path (1e-3 of its 1.5 m), 1 um on the handle (its 1 um quantum)
+    # and 1 mN felt. They still tell the lag: the same gesture without it moves the target by 21 mm and the
+    # felt force by 5 mN (measured), so a run that rendered another lag than the reference's fails here.
     assert trace["target"].shape == ref["target"].shape == (n, 2)
     np.testing.assert_allclose(trace["target"], ref["target"], rtol=0, atol=1e-3)
     np.testing.assert_allclose(trace["handle"], ref["handle"], rtol=0, atol=1e-6)
