@@ -237,3 +237,31 @@ def test_a_udp_device_of_its_own_clock_gets_held_readings_and_counted_faults():
         else:  # silent from sample 200: stopped after --dead-after (50 ms) of silence, the record kept
             assert "fell silent" in loop.stopped and loop.last_seq == 199 and 200 <= loop.n_done < n
             assert loop.silent_at_stop >= 0.05 and loop.records.shape == (loop.n_done, 3)
+
+
+def test_the_split_coupling_is_the_teleoperation_renderer_without_lag_and_the_same_in_numpy():
+    from haptics.live_coupling import SplitCoupling
+
+    dev = device.stick_2d()
+    tele = coupling_lib.Teleoperation(
+        dev,
+        coupling_lib.SpringWorld(),
+        coupling_lib.Workspace(scale=20.0, force_scale=0.05),
+        coupling_lib.VirtualCoupling(stiffness=50.0, damping=0.5),
+    )
+    g = jnp.asarray(analysis.passivity_probe(dev)[:301], jnp.float32)
+
+    def run(renderer):
+        *_, tr = coupling_lib.cosimulate(dev, renderer, g)
+        return {k: np.asarray(tr[k]) for k in ("command", "target")}
+
+    whole, split0 = run(tele.renderer()), run(SplitCoupling(tele, 0))
+    # without lag the split renders -force_scale (k_c p_d + b_c v_d - (k_c p_d + b_c v_d - F_c)) = the
+    # teleoperation's -force_scale F_c: the same up to the float32 rounding of that sum (its terms reach
+    # 0.34 N here, on forces up to 0.11 N: 3e-8 N per rounding, measured 9e-11 N; bounded by 1e-6 N)
+    np.testing.assert_allclose(split0["command"], whole["command"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(split0["target"], whole["target"], rtol=0, atol=1e-6)
+    # the device loop's numpy arithmetic is the traced one (same float32 operations)
+    split = SplitCoupling(tele, 5)
+    r, v, a = np.float32([1e-3, -2e-3]), np.float32([0.01, 0.02]), np.float32([0.3, -0.1])
+    np.testing.assert_allclose(split.handle_force(r, v, a, xp=np), np.asarray(split.handle_force(r, v, a)), atol=1e-7)
