@@ -285,6 +285,8 @@ def _world_config(lw: LiveWorld):
         "coupling": lw.tele.coupling,
         "lag": lw.lag,
         "x64": bool(jax.config.jax_enable_x64),
+        # the host's persistent compilation cache (planning.cache), if on: a later run skips the world's compile
+        "cache_dir": jax.config.jax_compilation_cache_dir if jax.config.jax_enable_compilation_cache else None,
     }
 
 
@@ -472,6 +474,10 @@ def main(argv=None) -> int:
     live_lib.synchronous_dispatch()
     if config["x64"]:
         jax.config.update("jax_enable_x64", True)
+    if config["cache_dir"]:
+        from planning import cache
+
+        cache.enable(config["cache_dir"])
     from planning.world import build_world
 
     world = build_world(config["scenario"])
