@@ -306,6 +306,7 @@ def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_
             host, port = "127.0.0.1", sim.port
         else:
             host, port = uri.host, uri.port
+        lw.init(np.zeros(device.n_modules, lw.dtype))  # its eager operations compiled now, not after the hello
         ahead.wait_ready(startup_timeout=120.0)
         link = live_lib.Link(host, port, device.n_modules, local_port=local_port, uri=device_uri)
         try:
