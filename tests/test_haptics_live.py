@@ -32,9 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 CORRIDOR = ROOT / "planning" / "data" / "corridor_train.toml"
 
 # The sim:// run of the test: 5 s at 1 kHz (5,000 samples, so the 1 % bound on misses resolves 50 of them).
-# The issue asks for 10 s; the test budget of the suite (about 40 s for this file) does not hold 10 s of
-# wall-clock loop plus the two processes' start-up and the offline reference, so the 10 s run is the
-# benchmark's (benchmarks/bench_haptics.py, case "live").
+# The issue asks for 10 s; the test budget of the suite does not hold 10 s of wall-clock loop plus the three
+# processes' start-up (the host, the world ahead, the simulated device) and the offline reference, so the
+# 10 s run is the benchmark's (benchmarks/bench_haptics.py, case "live").
 SECONDS = 5.0
 
 
@@ -64,13 +64,19 @@ def test_sim_device_over_udp_runs_the_offline_cosimulation_in_real_time(tmp_path
     assert stats["lost_datagrams"] == 0 and stats["reordered_datagrams"] == 0 and stats["foreign_datagrams"] == 0
     # lockstep: every tick had its own reading (sim:// waits 25 periods for it), and the device every force
     assert stats["stale_readings"] == 0 and stats["device_held_forces"] == 0, stats
-    # Deadline misses are counted by cause and reported, not bounded here: a timed test is no gate on a
-    # shared 2-core virtual machine. The loop does not meet the issue's 1 % reliably: 10 s runs on a quiet
-    # machine gave 1.3 % to 2.9 % misses in all, and 5 s runs of this test alone from 1.5 % to 18 %
-    # (benchmarks/bench_haptics.py --only live measures it). What is asserted is that every tick ran in
-    # lockstep (above) and that the misses are all accounted for.
-    causes = ("loop", "device", "scheduling")
-    assert stats["deadline_misses"] == sum(stats[f"deadline_misses_by_{c}"] for c in causes)
+    # Deadline misses: below the issue's 1 %, those the design answers for. The loop's tick runs under
+    # SCHED_FIFO with no JAX in it (the world computes ahead in a process of its own), so what is left is the
+    # machine: this virtual machine's hypervisor freezes both its CPUs for 2 to 30 ms at times under load (a
+    # bare real-time Python loop doing nothing missed 1.5 % of its 1 ms ticks at load 11, all during steal
+    # time). A run of misses during which the steal time moved is counted apart (deadline_misses_stolen) and
+    # not bounded; the rest, by the loop, the device, the world or the guest's scheduling, is. Measured with
+    # the suite's other worker busy: see README, "The live loop". Every miss is accounted for.
+    causes = ("loop", "device", "scheduling", "world")
+    assert (
+        stats["deadline_misses"]
+        == sum(stats[f"deadline_misses_by_{c}"] for c in causes) + stats["deadline_misses_stolen"]
+    )
+    assert stats["deadline_misses"] - stats["deadline_misses_stolen"] < 0.01 * n, stats
     assert stats["passivity_control"] and stats["min_observer_energy_j"] >= 0.0
 
     world, config, coupling, workspace = corridor
@@ -79,11 +85,14 @@ def test_sim_device_over_udp_runs_the_offline_cosimulation_in_real_time(tmp_path
     ref, metrics = live.offline(lw, live.sim_gesture(gesture, config.device, SECONDS), config.hand)
     with np.load(out / "trace.npz") as tr:
         trace = {k: tr[k] for k in tr.files}
-    # The same computation as the offline scan, sample by sample, in float32: the live host and the device
-    # run each sample as its own compiled program where the scan fuses them, so the roundings of fused
-    # multiply-adds may differ (measured: 1.4e-6 m on a target path of 1.5 m, 2.7e-7 N of 0.15 N felt). The
-    # vehicle's contacts can amplify a rounding, so the tolerances leave three decades: 1 mm on the
-    # target's world path (1e-3 of its 1.5 m), 1 um on the handle (its 1 um quantum) and 1 mN felt.
+    # The same computation as the offline scan of the same split renderer (the world's anchor 16 samples
+    # behind), in float32: the world runs blocks of 8 samples, the device loop's coupling and passivity
+    # controller run in numpy and the device one sample a program, where the scan fuses all, so roundings
+    # of fused multiply-adds differ (measured: 2.3e-6 m on a target path of 1.5 m, 3.4e-7 N of 0.17 N felt,
+    # 2e-9 m on the handle). The vehicle's contacts can amplify a rounding, so the tolerances leave three
+    # decades: 1 mm on the target's world path (1e-3 of its 1.5 m), 1 um on the handle (its 1 um quantum)
+    # and 1 mN felt. They still tell the lag: the same gesture without it moves the target by 21 mm and the
+    # felt force by 5 mN (measured), so a run that rendered another lag than the reference's fails here.
     assert trace["target"].shape == ref["target"].shape == (n, 2)
     np.testing.assert_allclose(trace["target"], ref["target"], rtol=0, atol=1e-3)
     np.testing.assert_allclose(trace["handle"], ref["handle"], rtol=0, atol=1e-6)
@@ -228,3 +237,31 @@ def test_a_udp_device_of_its_own_clock_gets_held_readings_and_counted_faults():
         else:  # silent from sample 200: stopped after --dead-after (50 ms) of silence, the record kept
             assert "fell silent" in loop.stopped and loop.last_seq == 199 and 200 <= loop.n_done < n
             assert loop.silent_at_stop >= 0.05 and loop.records.shape == (loop.n_done, 3)
+
+
+def test_the_split_coupling_is_the_teleoperation_renderer_without_lag_and_the_same_in_numpy():
+    from haptics.live_coupling import SplitCoupling
+
+    dev = device.stick_2d()
+    tele = coupling_lib.Teleoperation(
+        dev,
+        coupling_lib.SpringWorld(),
+        coupling_lib.Workspace(scale=20.0, force_scale=0.05),
+        coupling_lib.VirtualCoupling(stiffness=50.0, damping=0.5),
+    )
+    g = jnp.asarray(analysis.passivity_probe(dev)[:301], jnp.float32)
+
+    def run(renderer):
+        *_, tr = coupling_lib.cosimulate(dev, renderer, g)
+        return {k: np.asarray(tr[k]) for k in ("command", "target")}
+
+    whole, split0 = run(tele.renderer()), run(SplitCoupling(tele, 0))
+    # without lag the split renders -force_scale (k_c p_d + b_c v_d - (k_c p_d + b_c v_d - F_c)) = the
+    # teleoperation's -force_scale F_c: the same up to the float32 rounding of that sum (its terms reach
+    # 0.34 N here, on forces up to 0.11 N: 3e-8 N per rounding, measured 9e-11 N; bounded by 1e-6 N)
+    np.testing.assert_allclose(split0["command"], whole["command"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(split0["target"], whole["target"], rtol=0, atol=1e-6)
+    # the device loop's numpy arithmetic is the traced one (same float32 operations)
+    split = SplitCoupling(tele, 5)
+    r, v, a = np.float32([1e-3, -2e-3]), np.float32([0.01, 0.02]), np.float32([0.3, -0.1])
+    np.testing.assert_allclose(split.handle_force(r, v, a, xp=np), np.asarray(split.handle_force(r, v, a)), atol=1e-7)
