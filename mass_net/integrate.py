@@ -166,9 +166,9 @@ class Verlet:
 
     # -- public single-world API ---------------------------------------------
     def init(self, positions, velocities=None) -> State:
-        """State at rest (or moving at ``velocities``, m/s) at ``positions`` (m).
+        """State at rest (or moving at ``velocities``, m/s) at ``positions`` (m), the hooks' state at its start.
 
-        ``d_0 = dt v_0``; a leading batch axis is kept.
+        ``d_0 = dt v_0``; a leading batch axis is kept (the hooks' state, :attr:`State.extra`, has it first too).
         """
         x = jnp.asarray(positions)
         v = jnp.zeros_like(x) if velocities is None else jnp.asarray(velocities, x.dtype)
@@ -181,6 +181,7 @@ class Verlet:
             step=jnp.zeros(batch, jnp.int32),
             first_bad_step=-jnp.ones(batch, jnp.int32),
             flags=jnp.zeros(batch, jnp.int32),
+            extra=KernelState.at_rest(to_kernel(x), self.hook_state(to_kernel(x))).to_state().extra,
         )
 
     def velocity(self, state: State):
@@ -196,6 +197,22 @@ class Verlet:
         hook = self.force_hook
         return dict(hook.init_state(x)) if getattr(hook, "stateful", False) else {}
 
+    def kernel_state(self, state: State) -> KernelState:
+        """The :class:`KernelState` of a public ``state``: its hooks' state (:attr:`State.extra`) carried on,
+        or their start (:meth:`hook_state`) when it carries none (a state from :meth:`init`).
+
+        Raises:
+          ValueError: the state carries another hooks' state (other keys or shapes) than this integrator's.
+        """
+        start = self.hook_state(to_kernel(state.position))
+        kernel = KernelState.from_state(state, start)
+        if state.extra:
+            got = {k: jnp.shape(v) for k, v in kernel.extra.items()}
+            want = {k: jnp.shape(v) for k, v in start.items()}
+            if got != want:
+                raise ValueError(f"the state carries the hooks' state {got}, this integrator's hooks keep {want}")
+        return kernel
+
     def kernel_velocity(self, state: KernelState):
         """Backward-difference velocity of a :class:`KernelState`, ``(dim, n, *batch)`` (m/s)."""
         return state.displacement / self.dt
@@ -204,7 +221,7 @@ class Verlet:
         """One step of one world; ``external_force``: ``(n_masses, dim)`` N."""
         pk = kernel_params(params, None, 0)
         ext = None if external_force is None else to_kernel(jnp.asarray(external_force))
-        kernel = KernelState.from_state(state, self.hook_state(to_kernel(state.position)))
+        kernel = self.kernel_state(state)
         return self.kernel_step(kernel, pk, ext).to_state()
 
     def total_force(self, params_k, x, v, step, external=None, extra=None):
@@ -398,7 +415,7 @@ def _external_kernel(external, batched, nb):
 def _rollout_single_impl(integ, state, params, external, steps, every, checkpoint):
     pk = kernel_params(params, None, 0)
     ext = _external_kernel(external, False, 0)
-    kernel = KernelState.from_state(state, integ.hook_state(to_kernel(state.position)))
+    kernel = integ.kernel_state(state)
     carry, xs, vs, ns = _kernel_rollout(integ, kernel, pk, ext, steps, every, checkpoint)
     traj = Trajectory(jnp.swapaxes(xs, 1, 2), jnp.swapaxes(vs, 1, 2), ns)
     return carry.to_state(), traj
@@ -415,7 +432,7 @@ def _rollout_batch_inner(integ, state, params, external, steps, every, checkpoin
     def block(state, params, external):
         pk = kernel_params(params, params_axis, 1)
         ext = _external_kernel(external, external_axis == 0, 1)
-        kernel = KernelState.from_state(state, integ.hook_state(to_kernel(state.position)))
+        kernel = integ.kernel_state(state)
         carry, xs, vs, ns = _kernel_rollout(integ, kernel, pk, ext, steps, every, checkpoint)
         # records: (R, dim, n, B) -> (B, R, n, dim)
         to_public = lambda a: jnp.transpose(a, (3, 0, 2, 1))  # noqa: E731

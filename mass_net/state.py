@@ -56,6 +56,11 @@ class State:
         beyond the position limit, ``-1`` while none.
       flags: int32 bit set of run-time faults raised by force hooks since the
         start (:data:`FLAG_CONTACT_OVERFLOW`, :data:`FLAG_OFF_TERRAIN`).
+      extra: the stateful force hooks' state (:attr:`KernelState.extra`: a
+        driven wheel's spin, a plastic soil's sinkage and shear), each leaf with
+        the batch axes first; ``{}`` at the start (the hooks' own start is then
+        taken) and when no hook keeps state. A rollout continued from a
+        returned state continues its hooks' state too.
     """
 
     position: jnp.ndarray
@@ -63,6 +68,7 @@ class State:
     step: jnp.ndarray
     first_bad_step: jnp.ndarray
     flags: jnp.ndarray
+    extra: dict = dataclasses.field(default_factory=dict)
 
     @property
     def previous_position(self):
@@ -114,7 +120,15 @@ class KernelState:
 
     @classmethod
     def from_state(cls, state: State, extra=None) -> KernelState:
-        """A :class:`State` (public layout) in the kernel layout, with the hooks' state ``extra`` (``{}``)."""
+        """A :class:`State` (public layout) in the kernel layout.
+
+        The hooks' state is the state's own (:attr:`State.extra`, its batch
+        axes moved innermost) when it carries one, else ``extra`` (kernel
+        layout; ``{}`` when ``None``).
+        """
+        nb = state.position.ndim - 2
+        if state.extra:
+            extra = {k: _batch_last(v, nb) for k, v in state.extra.items()}
         return cls(
             to_kernel(state.position),
             to_kernel(state.displacement),
@@ -125,9 +139,15 @@ class KernelState:
         )
 
     def to_state(self) -> State:
-        """This state in the public layout."""
+        """This state in the public layout, the hooks' state included (:attr:`State.extra`)."""
+        nb = self.position.ndim - 2
         return State(
-            from_kernel(self.position), from_kernel(self.displacement), self.step, self.first_bad_step, self.flags
+            from_kernel(self.position),
+            from_kernel(self.displacement),
+            self.step,
+            self.first_bad_step,
+            self.flags,
+            {k: _batch_first(v, nb) for k, v in self.extra.items()},
         )
 
     @property
@@ -149,6 +169,16 @@ class Trajectory:
     position: jnp.ndarray
     velocity: jnp.ndarray
     step: jnp.ndarray
+
+
+def _batch_last(leaf, nb):
+    """A hook state's leaf from the public layout (``nb`` batch axes first) to the kernel's (batch axes last)."""
+    return jnp.moveaxis(leaf, tuple(range(nb)), tuple(range(leaf.ndim - nb, leaf.ndim))) if nb else leaf
+
+
+def _batch_first(leaf, nb):
+    """A hook state's leaf from the kernel layout (``nb`` batch axes last) to the public one (batch axes first)."""
+    return jnp.moveaxis(leaf, tuple(range(leaf.ndim - nb, leaf.ndim)), tuple(range(nb))) if nb else leaf
 
 
 def to_kernel(x):
