@@ -181,7 +181,7 @@ class Verlet:
             step=jnp.zeros(batch, jnp.int32),
             first_bad_step=-jnp.ones(batch, jnp.int32),
             flags=jnp.zeros(batch, jnp.int32),
-            extra=KernelState.at_rest(to_kernel(x), self.hook_state(to_kernel(x))).to_state().extra,
+            extra=KernelState.at_rest(to_kernel(x), self.hook_state(to_kernel(x))).to_state(self.batch_first).extra,
         )
 
     def velocity(self, state: State):
@@ -197,6 +197,11 @@ class Verlet:
         hook = self.force_hook
         return dict(hook.init_state(x)) if getattr(hook, "stateful", False) else {}
 
+    @property
+    def batch_first(self) -> tuple:
+        """The keys of the hooks' state whose kernel-layout leaves hold the batch axes first (``BATCH_FIRST``)."""
+        return tuple(getattr(self.force_hook, "BATCH_FIRST", ()))
+
     def kernel_state(self, state: State) -> KernelState:
         """The :class:`KernelState` of a public ``state``: its hooks' state (:attr:`State.extra`) carried on,
         or their start (:meth:`hook_state`) when it carries none (a state from :meth:`init`).
@@ -205,7 +210,7 @@ class Verlet:
           ValueError: the state carries another hooks' state (other keys or shapes) than this integrator's.
         """
         start = self.hook_state(to_kernel(state.position))
-        kernel = KernelState.from_state(state, start)
+        kernel = KernelState.from_state(state, start, self.batch_first)
         if state.extra:
             got = {k: jnp.shape(v) for k, v in kernel.extra.items()}
             want = {k: jnp.shape(v) for k, v in start.items()}
@@ -222,7 +227,7 @@ class Verlet:
         pk = kernel_params(params, None, 0)
         ext = None if external_force is None else to_kernel(jnp.asarray(external_force))
         kernel = self.kernel_state(state)
-        return self.kernel_step(kernel, pk, ext).to_state()
+        return self.kernel_step(kernel, pk, ext).to_state(self.batch_first)
 
     def total_force(self, params_k, x, v, step, external=None, extra=None):
         """Total force ``(dim, n, *batch)`` (N) on every mass, the hook's flags and its state's updates.
@@ -293,6 +298,7 @@ class Hooks:
     def __init__(self, hooks):
         self.hooks = tuple(hooks)
         self.stateful = any(getattr(h, "stateful", False) for h in self.hooks)
+        self.BATCH_FIRST = tuple(k for h in self.hooks for k in getattr(h, "BATCH_FIRST", ()))
 
     def init_state(self, x) -> dict:
         """The start of every stateful hook's state, merged (keys must not clash)."""
@@ -418,7 +424,7 @@ def _rollout_single_impl(integ, state, params, external, steps, every, checkpoin
     kernel = integ.kernel_state(state)
     carry, xs, vs, ns = _kernel_rollout(integ, kernel, pk, ext, steps, every, checkpoint)
     traj = Trajectory(jnp.swapaxes(xs, 1, 2), jnp.swapaxes(vs, 1, 2), ns)
-    return carry.to_state(), traj
+    return carry.to_state(integ.batch_first), traj
 
 
 _rollout_single = jax.jit(_rollout_single_impl, static_argnames=("integ", "steps", "every", "checkpoint"))
@@ -436,7 +442,7 @@ def _rollout_batch_inner(integ, state, params, external, steps, every, checkpoin
         carry, xs, vs, ns = _kernel_rollout(integ, kernel, pk, ext, steps, every, checkpoint)
         # records: (R, dim, n, B) -> (B, R, n, dim)
         to_public = lambda a: jnp.transpose(a, (3, 0, 2, 1))  # noqa: E731
-        return carry.to_state(), Trajectory(to_public(xs), to_public(vs), ns)
+        return carry.to_state(integ.batch_first), Trajectory(to_public(xs), to_public(vs), ns)
 
     return _split(block, split, params_axis, external_axis)(state, params, external)
 

@@ -49,7 +49,15 @@ from mass_net.contact_grid import FAR, IN_RANGE, ContactGrid
 from mass_net.contacts import NEAREST, TerrainContact, wheel_law
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
 
-__all__ = ["LAYER_DEPTH", "MIN_NORMAL_Z", "SHEAR_SATURATION", "SoilContact", "column_area", "soil_contact"]
+__all__ = [
+    "LAYER_DEPTH",
+    "MIN_NORMAL_Z",
+    "SHEAR_SATURATION",
+    "SoilContact",
+    "column_area",
+    "column_reach",
+    "soil_contact",
+]
 
 #: ``|j|`` is clipped at this many shear moduli ``K``: there ``1 - exp(-7) = 0.999`` of the strength is
 #: mobilised, and a reversed slip unwinds the displacement in a bounded time.
@@ -69,6 +77,28 @@ def column_area(spacing) -> float:
     return math.sqrt(3.0) / 2.0 * float(spacing) ** 2
 
 
+def column_reach(radii, widths, spacing) -> float:
+    """The farthest horizontal distance (m) from a contact's centre at which a column's line can meet it.
+
+    A column pushes only where its vertical line meets the contact's lower
+    surface with a positive share (:meth:`SoilContact.columns`). On a wheel
+    (radius ``R``, width ``b``) that point lies on the cylinder, ``|lateral|
+    < b/2 + h`` from its middle plane along the axle (``h`` the column's half
+    width, :func:`column_area`), so at most ``sqrt(R^2 + (b/2 + h)^2)`` from
+    the centre in 3-D, whatever the axle's tilt (within the law's 72 degrees
+    of the horizontal), and no farther horizontally;
+    a sphere's (``widths`` ``None``) only under its disc, ``R``. The columns'
+    lines are the terrain balls' centres: the ball's radius adds nothing (the
+    contact grid built with ``reach + r_ball`` listed 28 columns per cell for
+    rover6 on 0.15 m balls, by this reach 16).
+    """
+    radii = np.asarray(radii, np.float64)
+    if widths is None:
+        return float(np.max(radii))
+    half = 0.5 * math.sqrt(column_area(spacing))
+    return float(np.max(np.hypot(radii, 0.5 * np.asarray(widths, np.float64) + half)))
+
+
 class SoilContact(TerrainContact):
     """A stateful force hook: contact masses on plastic soil columns (see the module's docstring).
 
@@ -83,18 +113,27 @@ class SoilContact(TerrainContact):
         soil layer ends at :data:`LAYER_DEPTH` times it (no force on a wheel deeper: it left the soil).
       plate_lengths: ``(n_contacts,)`` lengths (m, along the heading) to make each contact a flat
         horizontal ``b x l`` plate (a bevameter's, a track shoe's) instead of a cylinder.
+      ball_radius: the terrain balls' radius (m) when the grid lists the columns by their lines (built
+        with radius 0 and :func:`column_reach`, as :func:`soil_contact` does): a column's top is its
+        ball's top; ``None``: the grid's own radii (a grid of the balls).
       Other keywords: the ground law's rolling resistance and its regularisation, ``smooth``,
       ``smoothing`` (m, of the soil's kinks too), ``load`` (N per contact, for the check),
       ``drive`` (driven wheels: their spin, key ``"spin"``; their slip ``v - omega r`` along the
       heading shears the soil, and the shear's force along the heading loads the spin), as
       :class:`TerrainContact`.
 
-    The state (:meth:`init_state`): ``"sinkage"`` ``(n_balls + 1, *batch)``
-    (m, the last row the grid's padding ball) and ``"shear"`` ``(2,
-    n_contacts, *batch)`` (m).
+    The state (:meth:`init_state`): ``"sinkage"`` ``(*batch, n_balls + 1)``
+    (m, the last entry the grid's padding ball; the batch axes first, see
+    :attr:`BATCH_FIRST`) and ``"shear"`` ``(2, n_contacts, *batch)`` (m).
     """
 
     stateful = True
+    #: The state's keys whose leaves hold the batch axes first in the kernel layout too (the others: last).
+    #: A rollout's wheels read and write the few columns under them: in one rollout's row of the sinkage
+    #: they lie a few lattice rows apart, a few cache lines, where with the batch innermost every column of
+    #: every rollout was a line of its own (rover6 at batch 1024: the sinkage's gather and scatter were 36 %
+    #: of the step).
+    BATCH_FIRST = ("sinkage",)
 
     def __init__(
         self,
@@ -109,9 +148,12 @@ class SoilContact(TerrainContact):
         rocks: TerrainContact | None = None,
         max_sinkage=0.1,
         plate_lengths=None,
+        ball_radius=None,
         **kwargs,
     ):
         super().__init__(grid, masses, radii, **kwargs)
+        if ball_radius is not None:  # the columns' tops: the balls' (the grid's radius 0 lists them by their lines)
+            self._ball_radii = np.append(np.full(grid.centers.shape[0], float(ball_radius)), 0.0)
         problems = soil.problems()
         if problems:
             raise ValueError(f"soil.{problems[0][0]} {problems[0][1]}")
@@ -140,7 +182,7 @@ class SoilContact(TerrainContact):
         batch = x.shape[2:]
         spin = {} if self.drive is None else self.drive.init_state(x)
         return {
-            "sinkage": jnp.zeros((self.grid.centers.shape[0] + 1, *batch), x.dtype),
+            "sinkage": jnp.zeros((*batch, self.grid.centers.shape[0] + 1), x.dtype),
             "shear": jnp.zeros((2, self.masses.size, *batch), x.dtype),
             **spin,
         }
@@ -153,16 +195,16 @@ class SoilContact(TerrainContact):
 
     # -- data -------------------------------------------------------------------
     def parameters(self) -> dict:
-        """:meth:`TerrainContact.parameters` and the grid's ball table (which ball each candidate is)."""
+        """:meth:`TerrainContact.parameters` (its ``rows`` the columns' :meth:`rows`) and the cells' floors."""
         out = super().parameters()
-        out["table"] = self.grid.table
+        out["floor"] = self.floors()
         if self.rocks is not None:
             out["rocks"] = self.rocks.parameters()
         return out
 
     def bind(self, parameters) -> SoilContact:
         other = super().bind(parameters)
-        vars(other)["_bound_table"] = parameters["table"]
+        vars(other)["_bound_floor"] = parameters["floor"]
         if self.rocks is not None:
             other.rocks = self.rocks.bind(parameters["rocks"])
         return other
@@ -217,9 +259,28 @@ class SoilContact(TerrainContact):
         return TerrainContact.integrator(self.with_dt(dt), topology, dt, **kwargs)
 
     # -- kernel ---------------------------------------------------------------
-    def _table(self):
-        bound = getattr(self, "_bound_table", None)
-        return jnp.asarray(self.grid.table if bound is None else bound)
+    def rows(self) -> np.ndarray:
+        """One row per cell (and the outside row): ``(n_cells + 1, 4, capacity)`` float64, the columns' ``x``,
+        ``y``, top (their balls' tops) and ball index (exact in float32 below 2^24 balls): all a contact
+        needs of its cell in one gather (a second gather of the indices alone took 6 % of the step)."""
+        cache = getattr(self, "_soil_rows", None)
+        if cache is None:
+            table = self.grid.table
+            centers = self.grid.padded_centers()
+            columns = [centers[table, 0], centers[table, 1], centers[table, 2] + self._ball_radii[table], table]
+            cache = np.stack([np.asarray(c, np.float64) for c in columns], axis=1)
+            if self.grid.centers.shape[0] >= 2**24:
+                raise ValueError("a soil of 2^24 terrain balls or more: their indices are not exact in float32")
+            self._soil_rows = cache
+        return cache
+
+    def floors(self) -> np.ndarray:
+        """``(n_cells + 1,)`` float64: each cell's floor (:meth:`TerrainContact.rows`' fifth line)."""
+        return super().rows()[:, 4, 0]
+
+    def _floors(self, dtype):
+        bound = getattr(self, "_bound_floor", None)
+        return jnp.asarray(self.floors() if bound is None else bound, dtype)
 
     def columns(self, x, v, sinkage):
         """The column law for every contact ball and candidate.
@@ -237,9 +298,9 @@ class SoilContact(TerrainContact):
         xw = jnp.take(x, idx_m, axis=1, mode=IN_RANGE)
         vw = jnp.take(v, idx_m, axis=1, mode=IN_RANGE)
         cells, inside = self.grid.cells(xw[:2])
-        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 5, C)
-        index = jnp.take(self._table(), cells, axis=0, mode=IN_RANGE)  # (W, *b, C)
-        floor = rows[..., 4, 0]
+        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 4, C)
+        index = rows[..., 3, :].astype(jnp.int32)  # (W, *b, C)
+        floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
         nb = x.ndim - 2
         shape1 = (len(idx_m),) + (1,) * nb + (1,)
         radius = jnp.asarray(self.radii, x.dtype).reshape(shape1)
@@ -247,7 +308,7 @@ class SoilContact(TerrainContact):
         modulus = jnp.asarray(s.k_c / self.widths + s.k_phi, x.dtype).reshape(shape1)
         dx = rows[..., 0, :] - xw[0][..., None]
         dy = rows[..., 1, :] - xw[1][..., None]
-        top = rows[..., 2, :] + rows[..., 3, :]
+        top = rows[..., 2, :]
         if self.relief is not None:  # the ground under each contact ball moves by the relief there
             lift = self.relief.at(xw[0], xw[1])  # (W, *b)
             top, floor = top + lift[..., None], floor + lift
@@ -291,7 +352,7 @@ class SoilContact(TerrainContact):
         if sinkage is None:  # the undisturbed soil
             z_p = jnp.zeros_like(depth)
         else:
-            z_p = jnp.take(sinkage.reshape(-1), self._flat(index, sinkage.shape[0]), mode=IN_RANGE)
+            z_p = jnp.take(sinkage.reshape(-1), self._flat(index, sinkage.shape[-1]), mode=IN_RANGE)
         z_new = soil_lib.plastic_sinkage(depth, z_p, modulus, s.n, s.elastic_modulus, smooth=smooth, smoothing=w)
         elastic = depth - z_new
         touching = laws.heaviside(elastic, smooth, w)
@@ -318,12 +379,10 @@ class SoilContact(TerrainContact):
 
     @staticmethod
     def _flat(index, n_rows):
-        """Flat indices into a ``(n_rows, *batch)`` array of ``index`` ``(W, *batch, C)`` ball rows."""
+        """Flat indices into a ``(*batch, n_rows)`` array of ``index`` ``(W, *batch, C)`` ball rows."""
         batch = index.shape[1:-1]
-        size = math.prod(batch)
-        lane = jnp.arange(size, dtype=jnp.int32).reshape((1, *batch, 1))
-        del n_rows
-        return index * size + lane
+        lane = jnp.arange(math.prod(batch), dtype=jnp.int32).reshape((1, *batch, 1))
+        return lane * n_rows + index
 
     def traction(self, vw, cols, shear, belt=None):
         """``(force, j, traction)``: the soil's tangential force on each contact (a tuple-vector), the new
@@ -401,8 +460,14 @@ class SoilContact(TerrainContact):
                 torque = self.drive.motor(self.drive.command_torques(x, self.command(x, v)), spin)
             updates["spin"] = self.drive.advance_spin(spin, torque, along)
         on_contacts = jnp.stack([fn + ft for fn, ft in zip(cols["force"], tangential)])
-        flat = self._flat(cols["index"], sinkage.shape[0])
-        sinkage_new = sinkage.reshape(-1).at[flat.reshape(-1)].max(cols["sinkage"].reshape(-1)).reshape(sinkage.shape)
+        flat = self._flat(cols["index"], sinkage.shape[-1])
+        # in range by construction (a candidate's ball, or the padding ball, of its own rollout's row)
+        sinkage_new = (
+            sinkage.reshape(-1)
+            .at[flat.reshape(-1)]
+            .max(cols["sinkage"].reshape(-1), mode="promise_in_bounds")
+            .reshape(sinkage.shape)
+        )
         force = self._scatter(x.shape[1])(on_contacts)
         flags = cols["flags"]
         if self.rocks is not None:
@@ -468,27 +533,26 @@ def soil_contact(
         :class:`~mass_net.contacts.TerrainContact` of their own (:attr:`SoilContact.rocks`).
       spacing: the terrain lattice's spacing (m); default its ball radius (the lattice's default).
       max_sinkage: deepest total sinkage under a wheel before the overflow flag is raised (m); the
-        grid keeps every candidate a wheel sunk that deep can meet.
+        soil layer ends at :data:`LAYER_DEPTH` times it. The grid lists every column whose line can
+        meet a contact in the cell (:func:`column_reach`).
       capacity, cell_size, smooth, smoothing, gravity, memory_budget, drive: as
         :func:`~mass_net.contacts.terrain_contact` (a driven wheel's slip shears the soil).
     """
     centers = np.asarray(terrain.centers, np.float64)
     rolling = vehicle.contact_law == "rolling"
-    reach = float(np.max(vehicle.wheel_radius))
+    spacing = float(terrain.radius) if spacing is None else float(spacing)
     if rolling:
         widths = getattr(vehicle, "wheel_width", None) if widths is None else widths
         if widths is None:
             raise ValueError(f"the {vehicle.kind}'s wheels have no width (wheel_width): soil needs it")
-        # a wheel of width b meets columns up to sqrt(R^2 + (b/2)^2) away from its centre
-        reach = float(np.max(np.hypot(vehicle.wheel_radius, 0.5 * np.asarray(widths))))
+    # the columns by their lines (radius 0): those whose line can meet a contact in the cell (column_reach);
+    # no floor: a column deep under a wheel is outside the layer, and a wheel sunk past max_sinkage is flagged
     grid = ContactGrid(
         centers,
-        float(terrain.radius),
-        reach,
+        0.0,
+        column_reach(vehicle.wheel_radius, widths if rolling else None, spacing),
         cell_size=cell_size or 0.5 * float(terrain.radius),
         capacity=capacity,
-        floor_radius=float(np.min(vehicle.wheel_radius)),
-        max_penetration=max_sinkage + float(terrain.radius),
         memory_budget=memory_budget,
     )
     law = terrain.law
@@ -518,8 +582,9 @@ def soil_contact(
         vehicle.wheel_radius,
         **wheel_law(vehicle, law),
         soil=soil,
-        spacing=float(terrain.radius) if spacing is None else float(spacing),
+        spacing=spacing,
         widths=widths if rolling else None,
+        ball_radius=float(terrain.radius),
         rocks=rocks,
         max_sinkage=max_sinkage,
         smooth=smooth,

@@ -93,7 +93,9 @@ class KernelState:
       flags: ``(*batch)`` int32 bit set, as in :class:`State`.
       extra: the state of the stateful force hooks, ``{key: array (..., *batch)}``
         with the batch axes innermost (a driven wheel's spin ``"spin"``,
-        see :mod:`mass_net.drive`); ``{}`` when no hook keeps state. A hook
+        see :mod:`mass_net.drive`), but for the keys a hook names in its
+        ``BATCH_FIRST`` (a plastic soil's ``"sinkage"``, ``(*batch, ...)``);
+        ``{}`` when no hook keeps state. A hook
         with ``stateful = True`` gives its start (``init_state(x)``) and
         updates it every step (see :class:`~mass_net.integrate.Hooks`).
     """
@@ -119,16 +121,16 @@ class KernelState:
         )
 
     @classmethod
-    def from_state(cls, state: State, extra=None) -> KernelState:
+    def from_state(cls, state: State, extra=None, batch_first=()) -> KernelState:
         """A :class:`State` (public layout) in the kernel layout.
 
         The hooks' state is the state's own (:attr:`State.extra`, its batch
-        axes moved innermost) when it carries one, else ``extra`` (kernel
-        layout; ``{}`` when ``None``).
+        axes moved innermost but for the keys in ``batch_first``) when it
+        carries one, else ``extra`` (kernel layout; ``{}`` when ``None``).
         """
         nb = state.position.ndim - 2
         if state.extra:
-            extra = {k: _batch_last(v, nb) for k, v in state.extra.items()}
+            extra = {k: v if k in batch_first else _batch_last(v, nb) for k, v in state.extra.items()}
         return cls(
             to_kernel(state.position),
             to_kernel(state.displacement),
@@ -138,8 +140,9 @@ class KernelState:
             dict(extra or {}),
         )
 
-    def to_state(self) -> State:
-        """This state in the public layout, the hooks' state included (:attr:`State.extra`)."""
+    def to_state(self, batch_first=()) -> State:
+        """This state in the public layout, the hooks' state included (:attr:`State.extra`; the leaves of the
+        keys in ``batch_first`` hold the batch axes first already)."""
         nb = self.position.ndim - 2
         return State(
             from_kernel(self.position),
@@ -147,7 +150,7 @@ class KernelState:
             self.step,
             self.first_bad_step,
             self.flags,
-            {k: _batch_first(v, nb) for k, v in self.extra.items()},
+            {k: v if k in batch_first else _batch_first(v, nb) for k, v in self.extra.items()},
         )
 
     @property

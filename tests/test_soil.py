@@ -168,9 +168,9 @@ def test_second_pass_over_a_rut_sinks_less():
     """
     rig = Rig(soil.SOILS["dry_sand"], (300.0,), "wheel", ball=0.025, length=1.0)
     there = rig.run(rig.start, RAMP + 1200, speed=0.4)
-    first = np.asarray(there.extra["sinkage"])[:, 0].copy()
+    first = np.asarray(there.extra["sinkage"])[0].copy()
     back = rig.run(there, RAMP + 1200, speed=-0.4, before=1.0)
-    second = np.asarray(back.extra["sinkage"])[:, 0]
+    second = np.asarray(back.extra["sinkage"])[0]
     centers = rig.hook.grid.centers
     x_mid = float(np.asarray(there.position[0, rig.body])[0]) - 0.25
     track = (np.abs(centers[:, 1] - centers[:, 1].mean()) < 0.02) & (np.abs(centers[:, 0] - x_mid) < 0.1)

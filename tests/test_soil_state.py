@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mass_net import NetworkBuilder, batch_rollout, drive, rollout, soil, soil_contact, terrain, vehicles
+from mass_net import NetworkBuilder, batch_rollout, drive, parallel, rollout, soil, soil_contact, terrain, vehicles
 
 STEPS = 60  # N: the wheels land at once (1 cm drop) and sink; 0.06 s of driving on sand
 
@@ -49,17 +49,22 @@ def _equal(a, b):
 
 
 def test_two_n_steps_equal_n_steps_continued_from_the_state(rover_on_sand):
-    """A batch of 2 (sharded over the two host devices): 2N steps == N + N, bitwise, spin, sinkage and shear
-    included; the continued state is not the one restarted on the hooks' start (the soil and the spin matter)."""
+    """A batch of 32 (sharded over the two host devices): 2N steps == N + N, bitwise, spin, sinkage and shear
+    included; the same rollouts in a batch of 64 give the same bits; the continued state is not the one
+    restarted on the hooks' start (the soil and the spin matter)."""
     sim, net, start = rover_on_sand
-    batch = jnp.stack([start, start.at[:, 0].add(0.05)])
+    # whole blocks of parallel.LANES rollouts a device, what the bitwise batch invariance holds for
+    batch = jnp.stack([start.at[:, 0].add(0.01 * k) for k in range(2 * parallel.LANES)])
     whole, _ = batch_rollout(sim, sim.init(batch), net.params, 2 * STEPS)
     half, _ = batch_rollout(sim, sim.init(batch), net.params, STEPS)
     assert set(half.extra) == {"spin", "sinkage", "shear"}
-    assert half.extra["sinkage"].shape[0] == 2 and half.extra["spin"].shape == (2, 6)  # the batch axis first
+    assert half.extra["sinkage"].shape[0] == 32 and half.extra["spin"].shape == (32, 6)  # the batch axis first
     assert np.asarray(half.extra["sinkage"]).max() > 1e-3 and np.all(np.asarray(half.extra["spin"]) > 0)
     again, _ = batch_rollout(sim, half, net.params, STEPS)
     assert _equal(whole, again)
+    # batch invariance: the same rollouts among twice as many (another device, another place) give the same bits
+    more, _ = batch_rollout(sim, sim.init(jnp.concatenate([batch, batch.at[:, :, 1].add(0.1)])), net.params, STEPS)
+    assert _equal(jax.tree_util.tree_map(lambda a: a[: batch.shape[0]], more), half)
     # the same program on the hooks' start: the spin at rest, the soil undisturbed
     restarted, _ = batch_rollout(sim, half.replace(extra=sim.init(batch).extra), net.params, STEPS)
     assert not np.array_equal(np.asarray(restarted.position), np.asarray(whole.position))
