@@ -172,8 +172,10 @@ class TerrainContact:
         distance test ranks all candidates); when one more candidate would
         touch too, :data:`~mass_net.integrate.FLAG_CONTACT_OVERFLOW` is
         raised. ``None``: every candidate (see :data:`NEAREST` for the speed).
-      drive: a :class:`~mass_net.drive.WheelDrive` (``"rolling"`` only) or ``None``
-        (towed). With a drive the hook is stateful: it carries each wheel's spin
+      drive: a :class:`~mass_net.drive.WheelDrive` (``"rolling"`` only), a
+        :class:`~mass_net.drive.TrackDrive` (a tracked vehicle's ball contacts: its sprockets'
+        forces are added, no state) or ``None`` (towed). With a wheel drive the hook is stateful: it carries each
+        wheel's spin
         (``extra["spin"]``), its longitudinal force is the slip law
         (:func:`~mass_net.laws.driven_rolling_terms`) and the motors follow the
         command set by :meth:`commanded` (none: no torque).
@@ -233,7 +235,7 @@ class TerrainContact:
         self.nearest = None if nearest is None else int(nearest)
         self.load = np.broadcast_to(np.asarray(load, np.float64), self.masses.shape).copy()
         self.relief = None
-        if drive is not None and law != "rolling":
+        if drive is not None and law != "rolling" and getattr(drive, "stateful", True):
             raise ValueError("driven wheels need the rolling law")
         self.drive = drive
         self.command = None
@@ -273,16 +275,17 @@ class TerrainContact:
     # -- drive ----------------------------------------------------------------
     @property
     def stateful(self) -> bool:
-        """Whether the hook carries state (driven wheels' spin): called with and returning ``extra``."""
-        return self.drive is not None
+        """Whether the hook carries state (driven wheels' spin): called with and returning ``extra``.
+        A track drive (:class:`~mass_net.drive.TrackDrive`) keeps none."""
+        return self.drive is not None and getattr(self.drive, "stateful", True)
 
     def init_state(self, x) -> dict:
         """The start of the hook's state at kernel positions ``x``: the wheels' spin at rest (``{}`` towed)."""
-        return {} if self.drive is None else self.drive.init_state(x)
+        return self.drive.init_state(x) if self.stateful else {}
 
     def state_bytes(self, itemsize) -> int:
         """Bytes of the hook's state per rollout (``itemsize``: of the precision)."""
-        return 0 if self.drive is None else self.drive.state_bytes(itemsize)
+        return self.drive.state_bytes(itemsize) if self.stateful else 0
 
     def commanded(self, command) -> TerrainContact:
         """A copy whose motors follow ``command(x, v) -> (fx, fy)``, the horizontal force (N) asked of the
@@ -337,9 +340,12 @@ class TerrainContact:
         z = np.zeros(n_masses)
         np.add.at(k, self.masses, self.max_touching * self.stiffness)
         core = max(self.friction, self.rolling_resistance) * self.load / self.slip_velocity
-        if self.drive is not None:
+        if self.stateful:
             core = np.maximum(core, self.drive.traction_core(self.friction, self.load))
         np.add.at(z, self.masses, self.max_touching * self.damping + core)
+        if self.drive is not None and not self.stateful:  # a track drive's motors
+            k_drive, z_drive = self.drive.stability_terms(n_masses)
+            k, z = k + k_drive, z + z_drive
         return k, z
 
     def integrator(self, topology, dt, **kwargs):
@@ -503,9 +509,12 @@ class TerrainContact:
         (:meth:`~mass_net.drive.WheelDrive.advance_spin`).
         """
         del params_k, step
-        if self.drive is None:
+        if not self.stateful:
             on_contacts, _, flags = self.totals(x, v)
-            return self._scatter(x.shape[1])(on_contacts), flags
+            force = self._scatter(x.shape[1])(on_contacts)
+            if self.drive is not None and self.command is not None:  # a track drive's sprockets
+                force = force + self.drive.force(x, v, self.command(x, v))
+            return force, flags
         drive = self.drive
         spin = extra["spin"]
         r = jnp.asarray(self.radii, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
@@ -582,7 +591,8 @@ def terrain_contact(
       nearest: the law runs on this many deepest overlaps (see :class:`TerrainContact`);
         default :data:`NEAREST`; ``None``: on every candidate.
       memory_budget: of the grid and its tables (:class:`ContactGrid`).
-      drive: a :class:`~mass_net.drive.WheelDrive` of the vehicle's wheels, or ``None`` (towed).
+      drive: a :class:`~mass_net.drive.WheelDrive` of the vehicle's wheels, a
+        :class:`~mass_net.drive.TrackDrive` of its tracks, or ``None`` (towed).
     """
     centers = np.asarray(terrain.centers, np.float64)
     radii = np.full(centers.shape[0], float(terrain.radius))

@@ -34,13 +34,15 @@ command reaches it through :func:`with_command`.
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net import integrate, laws, stability
+from mass_net import integrate, laws, stability, vectors
 from mass_net.vectors import safe_sqrt
 
-__all__ = ["PEAK_SLIP", "SLIP_FLOOR", "WheelDrive", "with_command"]
+__all__ = ["ENGAGE", "PEAK_SLIP", "SLIP_FLOOR", "TrackDrive", "WheelDrive", "with_command"]
 
 #: Slip ratio at which the traction reaches the friction bound, ``s_peak`` of
 #: :func:`~mass_net.laws.driven_rolling_terms` (pneumatic tyres peak near 0.1 to 0.2 on firm ground).
@@ -60,7 +62,67 @@ def _horizontal_unit(vx, vy):
     return np.array([vx / n, vy / n])
 
 
-class WheelDrive:
+def _steering(vehicle, x, points, length=None):
+    """``(side, n_side, track, lever)`` of driven ``points`` ``(k, 3)`` (m) of a vehicle at positions ``x``.
+
+    ``side``: +1 left, -1 right of the reference point; ``n_side``: how many
+    share each one's side; ``track``: ``B``, twice their mean lateral offset;
+    ``lever``: ``L``, from the reference point to the pull masses along the
+    forward direction (without a hitch ahead: half of ``length``, by default
+    the points' length).
+    """
+    rear, front = (np.asarray(f) for f in vehicle.frame[:2])
+    forward = _horizontal_unit(*(x[front, :2].mean(0) - x[rear, :2].mean(0)))
+    leftward = np.array([-forward[1], forward[0]])
+    ref = x[np.asarray(vehicle.reference)].mean(0)[:2]
+    offset = np.asarray(points, np.float64)[:, :2] - ref
+    lateral = offset @ leftward
+    side = np.where(lateral > 0, 1.0, -1.0)
+    if np.all(side > 0) or np.all(side < 0):
+        raise ValueError(f"{vehicle.kind}: driven wheels on one side only")
+    n_side = np.where(side > 0, np.sum(side > 0), np.sum(side < 0)).astype(np.float64)
+    ahead = (x[np.asarray(vehicle.pull), :2].mean(0) - ref) @ forward
+    if length is None:
+        length = float(np.ptp(offset @ forward))
+    lever = float(ahead) if ahead > 1e-6 else 0.5 * length
+    return side, n_side, float(np.mean(np.abs(lateral)) * 2.0), lever
+
+
+class _SkidSteered:
+    """What a wheel drive and a track drive share: the forward direction, the skid-steered commands
+    (attributes ``frame``, ``side``, ``n_side``, ``track``, ``lever``, ``radius``) and the motors'
+    envelope (``max_torque``, ``max_speed``, ``smooth``)."""
+
+    def forward(self, x):
+        """The vehicle's horizontal forward unit vector ``(fx, fy)``, ``(*batch)`` each, at kernel positions ``x``."""
+        rear, front, _, _ = self.frame
+        fx0 = jnp.mean(x[0, front], axis=0) - jnp.mean(x[0, rear], axis=0)
+        fy0 = jnp.mean(x[1, front], axis=0) - jnp.mean(x[1, rear], axis=0)
+        norm = safe_sqrt(fx0 * fx0 + fy0 * fy0)
+        return fx0 / norm, fy0 / norm
+
+    def command_torques(self, x, force_xy):
+        """The motors' commands ``(n_wheels, *batch)`` (N*m) for a horizontal force ``(fx, fy)`` on the reference.
+
+        Skid steering (see the module): ``F_lon = F . f``, ``M = L F . l``, the
+        side forces ``F_lon / 2 -/+ M / B``, each shared by its side's wheels.
+        """
+        fx0, fy0 = self.forward(x)
+        fx, fy = force_xy
+        f_lon = fx * fx0 + fy * fy0
+        moment = self.lever * (fy * fx0 - fx * fy0)
+        side = jnp.asarray(self.side, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
+        share = jnp.asarray(self.radius / self.n_side, x.dtype).reshape(side.shape)
+        return share * (0.5 * f_lon[None] - side * moment[None] / self.track)
+
+    def motor(self, command, spin):
+        """The motors' torques ``(n_wheels, *batch)`` (N*m) for ``command`` at the wheels' ``spin`` (rad/s)."""
+        return laws.motor_torque(
+            command, spin, max_torque=self.max_torque, max_speed=self.max_speed, smooth=self.smooth
+        )
+
+
+class WheelDrive(_SkidSteered):
     """Driven wheels of a rolling vehicle (static configuration).
 
     Args:
@@ -120,20 +182,7 @@ class WheelDrive:
         self.peak_slip = float(peak_slip)
         self.slip_floor = max(SLIP_FLOOR, float(slip_velocity) / self.peak_slip)
         self.smooth = bool(smooth)
-        rear, front = self.frame[:2]
-        forward = _horizontal_unit(*(x[front, :2].mean(0) - x[rear, :2].mean(0)))
-        leftward = np.array([-forward[1], forward[0]])
-        ref = x[np.asarray(vehicle.reference)].mean(0)[:2]
-        offset = x[self.wheels, :2] - ref
-        lateral = offset @ leftward
-        self.side = np.where(lateral > 0, 1.0, -1.0)  # +1 left, -1 right
-        if np.all(self.side > 0) or np.all(self.side < 0):
-            raise ValueError(f"{vehicle.kind}: driven wheels on one side only")
-        self.n_side = np.where(self.side > 0, np.sum(self.side > 0), np.sum(self.side < 0)).astype(np.float64)
-        self.track = float(np.mean(np.abs(lateral)) * 2.0)
-        ahead = (x[np.asarray(vehicle.pull), :2].mean(0) - ref) @ forward
-        wheelbase = float(np.ptp(offset @ forward))
-        self.lever = float(ahead) if ahead > 1e-6 else 0.5 * wheelbase
+        self.side, self.n_side, self.track, self.lever = _steering(vehicle, x, x[self.wheels])
 
     # -- state ---------------------------------------------------------------
     def init_state(self, x) -> dict:
@@ -145,26 +194,6 @@ class WheelDrive:
         return int(self.wheels.size * itemsize)
 
     # -- laws ----------------------------------------------------------------
-    def command_torques(self, x, force_xy):
-        """The motors' commands ``(n_wheels, *batch)`` (N*m) for a horizontal force ``(fx, fy)`` on the reference.
-
-        Skid steering (see the module): ``F_lon = F . f``, ``M = L F . l``, the
-        side forces ``F_lon / 2 -/+ M / B``, each shared by its side's wheels.
-        """
-        fx0, fy0 = self.forward(x)
-        fx, fy = force_xy
-        f_lon = fx * fx0 + fy * fy0
-        moment = self.lever * (fy * fx0 - fx * fy0)
-        side = jnp.asarray(self.side, x.dtype).reshape((-1,) + (1,) * (x.ndim - 2))
-        share = jnp.asarray(self.radius / self.n_side, x.dtype).reshape(side.shape)
-        return share * (0.5 * f_lon[None] - side * moment[None] / self.track)
-
-    def motor(self, command, spin):
-        """The motors' torques ``(n_wheels, *batch)`` (N*m) for ``command`` at the wheels' ``spin`` (rad/s)."""
-        return laws.motor_torque(
-            command, spin, max_torque=self.max_torque, max_speed=self.max_speed, smooth=self.smooth
-        )
-
     def advance_spin(self, spin, torque, traction):
         """``omega + dt (tau - r T) / I`` for the wheels' ``spin``, motor ``torque`` and ``traction`` (N)."""
         shape = (-1,) + (1,) * (spin.ndim - 1)
@@ -186,14 +215,6 @@ class WheelDrive:
             radius=self.radius,
             mass=self.wheel_mass,
         )
-
-    def forward(self, x):
-        """The vehicle's horizontal forward unit vector ``(fx, fy)``, ``(*batch)`` each, at kernel positions ``x``."""
-        rear, front, _, _ = self.frame
-        fx0 = jnp.mean(x[0, front], axis=0) - jnp.mean(x[0, rear], axis=0)
-        fy0 = jnp.mean(x[1, front], axis=0) - jnp.mean(x[1, rear], axis=0)
-        norm = safe_sqrt(fx0 * fx0 + fy0 * fy0)
-        return fx0 / norm, fy0 / norm
 
     def slip(self, x, v, spin):
         """Each wheel's slip ratio ``(n_wheels, *batch)`` along the vehicle's horizontal forward ``f``.
@@ -223,3 +244,113 @@ def with_command(integ: integrate.Verlet, command) -> integrate.Verlet:
     if isinstance(hook, integrate.Hooks):
         return integ.with_force_hook(integrate.Hooks(commanded(h) for h in hook.hooks))
     return integ.with_force_hook(commanded(hook))
+
+
+#: A belt ball is engaged on its sprocket while its centre is within this factor of the pitch radius
+#: ``rho`` from the sprocket's axle: on the wrap it is at ``rho``; its neighbours on the straight runs
+#: (the default tracked vehicle: balls 0.11 m apart, ``rho`` 0.18 m) at ``1.17 rho`` and more.
+ENGAGE = 1.08
+
+
+class TrackDrive(_SkidSteered):
+    """Driven tracks: each track's sprocket (its rear wheel) pushes the belt balls wrapped on it.
+
+    A track of punctual masses is a loop of balls (the belt) around grooved
+    wheels that press on it without friction; its ground-touching balls grip
+    the ground by the contact law. A sprocket's teeth are modelled as a
+    tangential force on the belt balls engaged on its wrap (centres within
+    :data:`ENGAGE` ``rho`` of its axle, ``rho`` the pitch radius, the balls'
+    distance from the axle at build), shared equally among them along the
+    wrap's tangent ``t = l x r^`` (``l`` the vehicle's left unit vector,
+    ``r^`` from the axle to the ball), and the opposite force on the
+    sprocket's two discs (the axle's reaction: momentum is conserved, the
+    motor's reaction couple on the chassis is not modelled, as for the wheels).
+    The belt then circulates round the frictionless wheels, the gripped
+    bottom run holds and the chassis moves: no spin state, the belt's own
+    balls are its inertia. The motor: the command ``tau = rho F_side``
+    (skid-steered as :class:`WheelDrive`, one sprocket a side) through
+    :func:`~mass_net.laws.motor_torque` at the belt's speed ``omega = u /
+    rho`` (``u``: the engaged balls' mean tangential speed relative to the
+    axle), a force ``tau / rho`` on the belt.
+
+    Args:
+      vehicle: a vehicle with :attr:`~mass_net.vehicles.Vehicle.sprockets` (the tracked one).
+      positions: ``(n_masses, 3)`` positions at build (m).
+      max_torque: ``tau_max`` per sprocket (N*m); max_speed: ``omega_max`` (rad/s).
+      smooth, smoothing: the smooth motor and a sigmoid of ``smoothing`` (m) for the engagement.
+    """
+
+    stateful = False
+
+    def __init__(self, vehicle, positions, *, max_torque, max_speed, smooth=False, smoothing=1e-3):
+        if getattr(vehicle, "sprockets", None) is None:
+            raise ValueError(f"{vehicle.kind}: no sprockets to drive (a tracked vehicle's)")
+        for name, value in (("max_torque", max_torque), ("max_speed", max_speed)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        x = np.asarray(positions, np.float64)
+        self.sprockets = np.asarray(vehicle.sprockets, np.int32)
+        self.frame = tuple(np.asarray(f, np.int32) for f in vehicle.frame)
+        axles = x[self.sprockets].mean(1)  # (n_tracks, 3)
+        balls = np.asarray(vehicle.wheels, np.int32)
+        nearest = np.argmin(np.linalg.norm(x[balls][:, None] - axles[None], axis=-1), axis=1)
+        self.belts = [balls[nearest == k] for k in range(len(self.sprockets))]
+        self.pitch = np.array([np.min(np.linalg.norm(x[b] - a, axis=1)) for b, a in zip(self.belts, axles)])
+        # the fewest balls engaged on a wrap as the belt moves: those at build, less one (one leaves it
+        # before the next comes on)
+        engaged = [
+            np.sum(np.linalg.norm(x[b] - a, axis=1) < ENGAGE * rho) for b, a, rho in zip(self.belts, axles, self.pitch)
+        ]
+        self.min_engaged = np.maximum(np.asarray(engaged) - 1, 1).astype(np.float64)
+        self.radius = self.pitch
+        rear, front = self.frame[:2]  # the front and rear wheels: the lever is half their distance
+        length = float(np.linalg.norm(x[front].mean(0) - x[rear].mean(0)))
+        self.side, self.n_side, self.track, self.lever = _steering(vehicle, x, axles, length)
+        self.max_torque = float(max_torque)
+        self.max_speed = float(max_speed)
+        self.smooth = bool(smooth)
+        self.smoothing = float(smoothing)
+
+    def force(self, x, v, force_xy):
+        """The sprockets' forces ``(3, n, *batch)`` (N) on the belts and discs for the command ``force_xy``."""
+        left = [jnp.mean(x[c, self.frame[3]], axis=0) - jnp.mean(x[c, self.frame[2]], axis=0) for c in range(3)]
+        _, left = vectors.direction(tuple(left))
+        torque = self.command_torques(x, force_xy)
+        out = jnp.zeros_like(x)
+        for k, (discs, belt) in enumerate(zip(self.sprockets, self.belts)):
+            c = [jnp.mean(x[i, discs], axis=0)[None] for i in range(3)]
+            vc = [jnp.mean(v[i, discs], axis=0)[None] for i in range(3)]
+            dist, r = vectors.direction(tuple(x[i, belt] - c[i] for i in range(3)))
+            t = _cross(tuple(a[None] for a in left), r)
+            w = laws.heaviside(ENGAGE * self.pitch[k] - dist, self.smooth, self.smoothing)
+            count = jnp.sum(w, axis=0)
+            share = w / jnp.maximum(count, 1.0)
+            speed = jnp.sum(share * sum((v[i, belt] - vc[i]) * t[i] for i in range(3)), axis=0)
+            tau = self.motor(torque[k], speed / self.pitch[k])
+            pull = share * (tau / self.pitch[k])[None]  # (n_belt, *batch)
+            for i in range(3):
+                push = pull * t[i]
+                out = out.at[i, belt].add(push).at[i, discs].add(-0.5 * jnp.sum(push, axis=0)[None])
+        return out
+
+    def stability_terms(self, n_masses):
+        """``(extra_stiffness, extra_damping)`` per mass: the motor's speed falloff is a damping of the belt,
+        ``c = tau_max / (omega_max rho^2)`` (N*s/m) on its engaged balls' mean tangential speed. Shared among
+        ``n`` balls it is ``c / n^2`` between every two of them, a row sum of ``c / n`` on each: counted with
+        the fewest engaged (:attr:`min_engaged`) on every belt ball, and whole on each sprocket disc."""
+        k, z = np.zeros(n_masses), np.zeros(n_masses)
+        for discs, belt, rho, n in zip(self.sprockets, self.belts, self.pitch, self.min_engaged):
+            damping = self.max_torque / (self.max_speed * rho * rho)
+            np.add.at(z, belt, damping / n)
+            np.add.at(z, discs, damping)
+        return k, z
+
+    def check(self, friction, load) -> float:
+        """No spin state to check (the belt's balls are checked with the network): ``inf``."""
+        del friction, load
+        return math.inf
+
+
+def _cross(a, b):
+    """``a x b`` of tuple-vectors."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])

@@ -177,10 +177,15 @@ class SoilContact(TerrainContact):
         self.max_sinkage = float(max_sinkage)
 
     # -- state ----------------------------------------------------------------
+    @property
+    def spinning(self) -> bool:
+        """Whether the contacts are driven wheels with a spin state (a :class:`~mass_net.drive.WheelDrive`)."""
+        return self.drive is not None and getattr(self.drive, "stateful", True)
+
     def init_state(self, x) -> dict:
         """The undisturbed soil and no shear, for kernel positions ``x`` ``(dim, n, *batch)``."""
         batch = x.shape[2:]
-        spin = {} if self.drive is None else self.drive.init_state(x)
+        spin = self.drive.init_state(x) if self.spinning else {}
         return {
             "sinkage": jnp.zeros((*batch, self.grid.centers.shape[0] + 1), x.dtype),
             "shear": jnp.zeros((2, self.masses.size, *batch), x.dtype),
@@ -191,7 +196,7 @@ class SoilContact(TerrainContact):
         """Bytes of the hook's state per rollout (``itemsize``: of the precision): the sinkage per terrain
         ball, the shear per contact and the driven wheels' spin (the evaluator counts its copies)."""
         own = itemsize * (self.grid.centers.shape[0] + 1 + 2 * self.masses.size)
-        return own + (0 if self.drive is None else self.drive.state_bytes(itemsize))
+        return own + (self.drive.state_bytes(itemsize) if self.spinning else 0)
 
     # -- data -------------------------------------------------------------------
     def parameters(self) -> dict:
@@ -252,6 +257,9 @@ class SoilContact(TerrainContact):
         if self.rocks is not None:
             kr, zr = self.rocks.stability_terms(n_masses)
             k, z = k + kr, z + zr
+        if self.drive is not None and not self.spinning:  # a track drive's motors
+            kd, zd = self.drive.stability_terms(n_masses)
+            k, z = k + kd, z + zd
         return k, z
 
     def integrator(self, topology, dt, **kwargs):
@@ -449,7 +457,7 @@ class SoilContact(TerrainContact):
         vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
         cols = self.columns(x, v, sinkage)
         updates = {}
-        if self.drive is None:
+        if not self.spinning:  # towed, or a track drive's sprockets (their force below): the balls' own slip
             tangential, shear_new, _ = self.traction(vw, cols, shear)
         else:
             spin = extra["spin"]
@@ -469,6 +477,8 @@ class SoilContact(TerrainContact):
             .reshape(sinkage.shape)
         )
         force = self._scatter(x.shape[1])(on_contacts)
+        if self.drive is not None and not self.spinning and self.command is not None:
+            force = force + self.drive.force(x, v, self.command(x, v))
         flags = cols["flags"]
         if self.rocks is not None:
             rock_force, rock_flags = self.rocks(x, v, params_k, step)

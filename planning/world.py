@@ -550,11 +550,20 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
 
 
 def _wheel_drive(scenario, vehicle, net, smooth):
-    """The :class:`~mass_net.drive.WheelDrive` of a scenario with ``vehicle.drive = "wheels"``, else ``None``."""
+    """The :class:`~mass_net.drive.WheelDrive` (a tracked vehicle: :class:`~mass_net.drive.TrackDrive`) of a
+    scenario with ``vehicle.drive = "wheels"``, else ``None``."""
     v = scenario.vehicle
     if v.drive != "wheels":
         return None
     try:
+        if vehicle.sprockets is not None:  # a tracked vehicle: its sprockets drive the belts
+            return drive.TrackDrive(
+                vehicle,
+                np.asarray(net.positions, np.float64),
+                max_torque=v.max_wheel_torque,
+                max_speed=v.max_wheel_speed,
+                smooth=smooth,
+            )
         return drive.WheelDrive(
             vehicle,
             np.asarray(net.positions, np.float64),

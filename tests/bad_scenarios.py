@@ -168,7 +168,6 @@ BAD = [
     ("rigid6_locked", _edit(_3D, 'kind = "rover6"', 'kind = "rigid6"\nlocked = false'), "vehicle.locked"),
     ("unknown_drive", _edit(_3D, 'kind = "rover6"', 'kind = "rover6"\ndrive = "legs"'), "vehicle.drive"),
     ("train_driven", _edit(_2D, "heading = 0.0", 'drive = "wheels"'), "vehicle.drive"),
-    ("tracked_driven", _edit(_3D, 'kind = "rover6"', 'kind = "tracked"\ndrive = "wheels"'), "vehicle.drive"),
     (
         "zero_max_wheel_torque",
         _edit(_3D, 'kind = "rover6"', 'kind = "rover6"\nmax_wheel_torque = 0.0'),

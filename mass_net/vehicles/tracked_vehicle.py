@@ -175,4 +175,5 @@ def tracked(
         total_mass=float(total),
         dim=3,
         parts=part_names(masses, names),
+        sprockets=np.array([discs[("left", "rear")], discs[("right", "rear")]]),
     )

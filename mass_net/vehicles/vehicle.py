@@ -37,6 +37,9 @@ class Vehicle:
       wheel_width: ``(n_wheels,)`` contact width ``b`` of each rolling wheel (m), what a
         plastic soil's pressure-sinkage law needs (:mod:`mass_net.soil_contact`); ``None``
         for ball contacts (a ball has no width).
+      sprockets: ``(n_tracks, 2)`` the two discs of each track's driven wheel (a tracked
+        vehicle's rear wheels), what :class:`mass_net.drive.TrackDrive` drives; ``None``
+        for a vehicle without tracks.
     """
 
     kind: str
@@ -52,6 +55,7 @@ class Vehicle:
     dim: int
     parts: tuple = ()
     wheel_width: np.ndarray | None = None
+    sprockets: np.ndarray | None = None
 
 
 def part_names(masses, names) -> tuple:

@@ -181,15 +181,10 @@ def from_dict(raw: dict, *, path=None) -> Scenario:
                 planar = quote_choices(KINDS_2D)
                 problems.add("vehicle.kind", f"{kind!r} is a 3-D vehicle (dim = 3); the planar vehicle is {planar}")
             if vehicle["drive"] == "wheels" and kind not in DRIVEN_KINDS:
-                why = (
-                    "the planar train is towed (its wheels have no spin)"
-                    if kind in KINDS_2D
-                    else ("its track balls have no driven sprocket")
-                )
                 problems.add(
                     "vehicle.drive",
-                    f'"wheels" is for the kinds on rolling wheels, {quote_choices(DRIVEN_KINDS)}; {kind!r} '
-                    f'stays "towed": {why}',
+                    f'"wheels" is for the kinds on driven wheels or sprockets, {quote_choices(DRIVEN_KINDS)}; '
+                    f'{kind!r} stays "towed": the planar train\'s wheels have no spin',
                 )
 
     terrain = None
