@@ -88,15 +88,16 @@ Top level (required unless a default is given):
 * ``heading = 0.0``: rad, about z, from the x axis.
 * ``tip_over_deg = 45.0``: tilt (degrees) counted as tipping over, in (0, 180].
 * ``drive = "towed"``: ``"towed"`` (the physical target pulls the vehicle's
-  pull masses, the paper's construction) or ``"wheels"`` (rover6 and rigid6
-  only: each wheel has a spin and a torque-limited motor, and the target's
-  pull is the motors' command, skid-steered; :mod:`mass_net.drive`). The
-  train and the tracked vehicle stay towed (``"wheels"`` is refused).
-* ``max_wheel_torque = 60.0``: each driven wheel's motor torque limit (N*m), positive.
+  pull masses, the paper's construction) or ``"wheels"`` (rover6 and rigid6:
+  each wheel has a spin and a torque-limited motor; tracked: each track's rear
+  wheel is a motor's sprocket pushing its belt; the target's pull is the
+  motors' command, skid-steered; :mod:`mass_net.drive`). The train stays
+  towed (``"wheels"`` is refused).
+* ``max_wheel_torque = 60.0``: each driven wheel's (or sprocket's) motor torque limit (N*m), positive.
 * ``max_wheel_speed = 30.0``: each motor's no-load speed (rad/s), positive; its
   torque falls linearly from the limit at stall to zero there.
-* ``wheel_inertia``: each driven wheel's inertia about its axle (kg*m^2),
-  positive (default ``m r^2``, the wheel's mass at its radius); the world
+* ``wheel_inertia``: each driven wheel's inertia about its axle (kg*m^2; not a
+  track's: its belt's balls are its inertia), positive (default ``m r^2``, the wheel's mass at its radius); the world
   builder refuses one too small for ``sim.dt`` (the spin's stability check).
 * any other key is a parameter of the kind's spec dataclass in
   :mod:`mass_net.vehicles` (``TrainSpec`` for train, ``Rover6Spec`` for rover6
