@@ -24,17 +24,29 @@ Each has an exact variant (evaluation) and a smooth one (gradients), as in
 Named parameter sets, :data:`SOILS` (units: ``k_c`` N/m^(n+1), ``k_phi``
 N/m^(n+2), ``c`` Pa, ``phi`` degrees, ``K`` m):
 
-* ``dry_sand``: Wong, *Theory of Ground Vehicles*, table "terrain values"
-  (Land Locomotion Laboratory dry sand): n 1.1, k_c 0.99e3, k_phi 1528.43e3,
-  c 1.04e3, phi 28; K 0.01 (Wong's value for sand, as Chrono's SCM demos).
-* ``clay``: the same table, clayey soil (Thailand): n 0.5, k_c 13.19e3,
-  k_phi 692.15e3, c 4.14e3, phi 13; K 0.025 (Wong's value for clay).
-* ``lunar_regolith``: the lunar soil simulant of Chrono's Viper rover demo on
-  SCM terrain (``demo_ROBOT_Viper_SCM``: ``SetSoilParameters(0.2e6, 0, 1.1,
-  0, 30, 0.01, 4e7, 3e4)``): k_phi 0.2e6, k_c 0, n 1.1, c 0, phi 30, K 0.01.
+* ``dry_sand``: Wong, *Theory of Ground Vehicles* (4th ed., 2008), Table 2.3
+  (Bekker's terrain values), "Dry sand (Land Locomotion Lab., LLL)": n 1.1,
+  k_c 0.99e3, k_phi 1528.43e3, c 1.04e3, phi 28. Checked against two public
+  transcriptions of the table (one citing it as Table 2.3), which agree on
+  every number; not against the book itself. K 0.01 m is **not verified**:
+  the table gives no shear modulus (the transcriptions take their own, 0.02).
+* ``clay``: the same table, "Clayey soil (Thailand), 38 % moisture content":
+  n 0.5, k_c 13.19e3, k_phi 692.15e3, c 4.14e3, phi 13 (checked as above).
+  K 0.025 m is **not verified** (as for the sand).
+* ``lunar_regolith``: the soil Chrono's Viper rover demo on SCM terrain runs
+  on (projectchrono/chrono, ``src/demos/robot/viper/demo_ROBOT_Viper_SCM.cpp``:
+  its ``MySoilParams`` callback, used by default, ``var_params = true``):
+  k_phi 0.82e6, k_c 0.14e4, n 1.0, c 0.017e4 (170 Pa), phi 35, K 1.78e-2,
+  K_e 2e8, C_e 3e4; its Bekker numbers are the "lunar nominal soil" of the
+  public transcription above (k_phi 820e3, k_c 1.4e3, n 1, c 170, phi 35). The
+  demo's ``SetSoilParameters(0.2e6, 0, 1.1, 0, 30, 0.01, 4e7, 3e4)``, which
+  this set held before, is its fallback when ``var_params`` is false: a
+  generic soft soil, not the lunar one.
 
-Wong's tables give no elastic unloading stiffness; every set takes Chrono's
-SCM demo values, ``K_e`` 4e7 Pa/m and ``C_e`` 3e4 Pa*s/m.
+Wong's table gives no elastic unloading stiffness: ``dry_sand`` and ``clay``
+take the values of Chrono's SCM demos, ``K_e`` 4e7 Pa/m and ``C_e`` 3e4
+Pa*s/m (the Viper demo's fallback call above; Chrono requires ``K_e >
+k_phi``).
 """
 
 from __future__ import annotations
@@ -152,7 +164,7 @@ SOILS = {
         friction_angle=28.0,
         shear_modulus=0.01,
         name="dry_sand",
-        source="Wong, Theory of Ground Vehicles, terrain values: dry sand (Land Locomotion Lab.); K_e, C_e: Chrono SCM",
+        source="Wong, Theory of Ground Vehicles (2008), Table 2.3: dry sand (LLL); K unverified; K_e, C_e: Chrono SCM",
     ),
     "clay": Soil(
         k_c=13.19e3,
@@ -162,17 +174,20 @@ SOILS = {
         friction_angle=13.0,
         shear_modulus=0.025,
         name="clay",
-        source="Wong, Theory of Ground Vehicles, terrain values: clayey soil (Thailand); K_e, C_e: Chrono SCM",
+        source="Wong, Theory of Ground Vehicles (2008), Table 2.3: clayey soil (Thailand, 38 % moisture); "
+        "K unverified; K_e, C_e: Chrono SCM",
     ),
     "lunar_regolith": Soil(
-        k_c=0.0,
-        k_phi=0.2e6,
-        n=1.1,
-        cohesion=0.0,
-        friction_angle=30.0,
-        shear_modulus=0.01,
+        k_c=0.14e4,
+        k_phi=0.82e6,
+        n=1.0,
+        cohesion=0.017e4,
+        friction_angle=35.0,
+        shear_modulus=1.78e-2,
+        elastic_modulus=2e8,
+        damping=3e4,
         name="lunar_regolith",
-        source="Chrono, demo_ROBOT_Viper_SCM: SetSoilParameters(0.2e6, 0, 1.1, 0, 30, 0.01, 4e7, 3e4)",
+        source="Chrono, demo_ROBOT_Viper_SCM.cpp: MySoilParams (lunar nominal soil)",
     ),
 }
 """The named soils (see the module's docstring for their sources)."""

@@ -154,7 +154,8 @@ Top level (required unless a default is given):
 ``[soil]`` (optional, with ``terrain.soil = "plastic"`` only; refused on a rigid terrain):
 
 * ``preset = "dry_sand"``: a named soil of :data:`mass_net.soil.SOILS`:
-  ``"dry_sand"``, ``"clay"`` (Wong's tables) or ``"lunar_regolith"`` (Chrono's SCM demo).
+  ``"dry_sand"``, ``"clay"`` (Wong's Table 2.3) or ``"lunar_regolith"`` (Chrono's Viper demo on SCM);
+  their sources, and the numbers not verified, in :mod:`mass_net.soil`.
 * ``k_c`` (N/m^(n+1)), ``k_phi`` (N/m^(n+2)): Bekker's moduli, non-negative,
   not both 0; ``n``: the exponent, in (0, 2.5]; ``cohesion`` (Pa), non-negative;
   ``friction_angle`` (degrees), in [0, 85]; ``shear_modulus``: Janosi's K (m),
