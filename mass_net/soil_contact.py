@@ -42,6 +42,7 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from mass_net import laws, vectors
 from mass_net import soil as soil_lib
@@ -300,36 +301,60 @@ class SoilContact(TerrainContact):
         candidate's total sinkage under the wheel, m, ``-FAR`` where none),
         ``index`` (the candidates' ball indices) and ``flags``.
         """
-        s = self.soil
-        smooth, w = self.smooth, self.smoothing
         idx_m = self.masses
         xw = jnp.take(x, idx_m, axis=1, mode=IN_RANGE)
         vw = jnp.take(v, idx_m, axis=1, mode=IN_RANGE)
         cells, inside = self.grid.cells(xw[:2])
-        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 4, C)
-        index = rows[..., 3, :].astype(jnp.int32)  # (W, *b, C)
         floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
-        nb = x.ndim - 2
-        shape1 = (len(idx_m),) + (1,) * nb + (1,)
-        radius = jnp.asarray(self.radii, x.dtype).reshape(shape1)
-        width = jnp.asarray(self.widths, x.dtype).reshape(shape1)
-        modulus = jnp.asarray(s.k_c / self.widths + s.k_phi, x.dtype).reshape(shape1)
-        dx = rows[..., 0, :] - xw[0][..., None]
-        dy = rows[..., 1, :] - xw[1][..., None]
-        top = rows[..., 2, :]
         if self.relief is not None:  # the ground under each contact ball moves by the relief there
             lift = self.relief.at(xw[0], xw[1])  # (W, *b)
-            top, floor = top + lift[..., None], floor + lift
-        half_cell = 0.5 * math.sqrt(self.area)
+            floor = floor + lift
+        else:
+            lift = None
+        a = None
         if self.law == "rolling":
             a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
             axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
-            _, a = vectors.direction(tuple(axle[c] for c in range(3)))
+            a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
+        # The law in a branch of its own, skipped when no contact is over the grid (every candidate the far
+        # padding ball): as for the rigid contact's law (mass_net.contacts), the branch keeps XLA CPU from fusing
+        # the law into each consumer of its outputs (the sinkage's scatter recomputed the columns' law).
+        operands = (xw, vw, cells, a, lift, sinkage)
+        out = lax.cond(jnp.any(inside), self._column_law, self._no_columns, operands)
+        over = (xw[2] < floor) | (out.pop("sunk") > self.max_sinkage)
+        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
+            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
+        )
+        out["flags"] = flags.astype(jnp.int32)
+        out["axle"] = None if self.shape != "cylinder" else a
+        return out
+
+    def _column_law(self, operands):
+        """The columns' law (see :meth:`columns`): its dict without ``flags`` and ``axle``, with ``sunk`` (the
+        deepest total sinkage under each contact, for the overflow flag, m)."""
+        xw, vw, cells, a, lift, sinkage = operands
+        s = self.soil
+        smooth, w = self.smooth, self.smoothing
+        dtype = xw.dtype
+        rows = jnp.take(self._rows(dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 4, C)
+        index = rows[..., 3, :].astype(jnp.int32)  # (W, *b, C)
+        nb = xw.ndim - 2
+        shape1 = (len(self.masses),) + (1,) * nb + (1,)
+        radius = jnp.asarray(self.radii, dtype).reshape(shape1)
+        width = jnp.asarray(self.widths, dtype).reshape(shape1)
+        modulus = jnp.asarray(s.k_c / self.widths + s.k_phi, dtype).reshape(shape1)
+        dx = rows[..., 0, :] - xw[0][..., None]
+        dy = rows[..., 1, :] - xw[1][..., None]
+        top = rows[..., 2, :]
+        if lift is not None:
+            top = top + lift[..., None]
+        half_cell = 0.5 * math.sqrt(self.area)
+        if a is not None:
             a = tuple(c[..., None] for c in a)
             da = dx * a[0] + dy * a[1]
         if self.shape == "plate":  # a horizontal b x l plate, its bottom R under the mass, b along the axle
             along = -dx * a[1] + dy * a[0]
-            length = jnp.asarray(self.lengths, x.dtype).reshape(shape1)
+            length = jnp.asarray(self.lengths, dtype).reshape(shape1)
             t = jnp.broadcast_to(-radius, dx.shape)
             disc = jnp.ones_like(t)
             q = (jnp.zeros_like(t), jnp.zeros_like(t), t)
@@ -370,10 +395,6 @@ class SoilContact(TerrainContact):
         load = pressure * (self.area * share)
         push = load / jnp.maximum(nz, MIN_NORMAL_Z) / radius  # along -q, per unit length of q
         force = tuple(jnp.sum(-push * qc, axis=-1) for qc in q)
-        over = (xw[2] < floor) | (sunk > self.max_sinkage)
-        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
-            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
-        )
         return {
             "force": force,
             "load": jnp.sum(load, axis=-1),
@@ -381,8 +402,22 @@ class SoilContact(TerrainContact):
             "sinkage": z_new,
             "depth": depth,
             "index": index,
-            "flags": flags.astype(jnp.int32),
-            "axle": None if self.shape != "cylinder" else tuple(c[..., 0] for c in a),
+            "sunk": sunk,
+        }
+
+    def _no_columns(self, operands):
+        """What :meth:`_column_law` gives when no contact is over the grid: every candidate the padding ball."""
+        xw = operands[0]
+        zero = jnp.zeros(xw.shape[1:], xw.dtype)
+        per_candidate = xw.shape[1:] + (self.grid.capacity,)
+        return {
+            "force": (zero, zero, zero),
+            "load": zero,
+            "area": zero,
+            "sinkage": jnp.zeros(per_candidate, xw.dtype),
+            "depth": jnp.full(per_candidate, -FAR, xw.dtype),
+            "index": jnp.full(per_candidate, self.grid.centers.shape[0], jnp.int32),
+            "sunk": jnp.full(xw.shape[1:], -FAR, xw.dtype),
         }
 
     @staticmethod
