@@ -49,25 +49,23 @@ def _equal(a, b):
 
 
 def test_two_n_steps_equal_n_steps_continued_from_the_state(rover_on_sand):
-    """A batch of 32 (sharded over the two host devices): 2N steps == N + N, bitwise, spin, sinkage and shear
-    included; the same rollouts in a batch of 64 give the same bits; the continued state is not the one
-    restarted on the hooks' start (the soil and the spin matter)."""
+    """2N steps of 64 rollouts (sharded over the two host devices) == N steps of the first 32, then N more
+    from the returned state, bitwise, spin, sinkage and shear included: the continuation and the batch
+    invariance at once (whole blocks of parallel.LANES rollouts a device, what the invariance holds for).
+    The continued state is not the one restarted on the hooks' start (the soil and the spin matter)."""
     sim, net, start = rover_on_sand
-    # whole blocks of parallel.LANES rollouts a device, what the bitwise batch invariance holds for
     batch = jnp.stack([start.at[:, 0].add(0.01 * k) for k in range(2 * parallel.LANES)])
-    whole, _ = batch_rollout(sim, sim.init(batch), net.params, 2 * STEPS)
+    more = jnp.concatenate([batch, batch.at[:, :, 1].add(0.1)])  # 32 more, elsewhere
+    whole, _ = batch_rollout(sim, sim.init(more), net.params, 2 * STEPS)
     half, _ = batch_rollout(sim, sim.init(batch), net.params, STEPS)
     assert set(half.extra) == {"spin", "sinkage", "shear"}
     assert half.extra["sinkage"].shape[0] == 32 and half.extra["spin"].shape == (32, 6)  # the batch axis first
     assert np.asarray(half.extra["sinkage"]).max() > 1e-3 and np.all(np.asarray(half.extra["spin"]) > 0)
     again, _ = batch_rollout(sim, half, net.params, STEPS)
-    assert _equal(whole, again)
-    # batch invariance: the same rollouts among twice as many (another device, another place) give the same bits
-    more, _ = batch_rollout(sim, sim.init(jnp.concatenate([batch, batch.at[:, :, 1].add(0.1)])), net.params, STEPS)
-    assert _equal(jax.tree_util.tree_map(lambda a: a[: batch.shape[0]], more), half)
+    assert _equal(jax.tree_util.tree_map(lambda a: a[: batch.shape[0]], whole), again)
     # the same program on the hooks' start: the spin at rest, the soil undisturbed
     restarted, _ = batch_rollout(sim, half.replace(extra=sim.init(batch).extra), net.params, STEPS)
-    assert not np.array_equal(np.asarray(restarted.position), np.asarray(whole.position))
+    assert not np.array_equal(np.asarray(restarted.position), np.asarray(again.position))
 
 
 def test_a_state_of_other_hooks_is_refused(rover_on_sand):
