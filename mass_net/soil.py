@@ -18,7 +18,8 @@ selected according to the physical characteristics of the ground"), used by
   ``A`` and normal load ``W = p A`` is bounded by ``A c + W tan(phi)``.
 
 Each has an exact variant (evaluation) and a smooth one (gradients), as in
-:mod:`mass_net.laws`. The closed forms the tests compare against are
+:mod:`mass_net.laws`. The columns' geometry the contact uses is here too:
+:func:`column_area`, :func:`column_reach`, :func:`column_share`. The closed forms the tests compare against are
 :meth:`Soil.plate_sinkage` and :meth:`Soil.wheel_sinkage`.
 
 Named parameter sets, :data:`SOILS` (units: ``k_c`` N/m^(n+1), ``k_phi``
@@ -56,10 +57,14 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
     "SOILS",
     "Soil",
+    "column_area",
+    "column_reach",
+    "column_share",
     "plastic_sinkage",
     "shear_fraction",
     "soil_named",
@@ -237,3 +242,36 @@ def shear_fraction(j, shear_modulus, *, smooth=False, smoothing=1e-4):
     """
     size = jnp.sqrt(j * j + smoothing * smoothing) - smoothing if smooth else jnp.abs(j)
     return 1.0 - jnp.exp(-size / shear_modulus)
+
+
+# -- the columns' geometry (mass_net.soil_contact) ---------------------------------------------
+def column_area(spacing) -> float:
+    """Horizontal area (m^2) of a hex lattice cell of ``spacing`` (m): ``sqrt(3)/2 s^2``."""
+    return math.sqrt(3.0) / 2.0 * float(spacing) ** 2
+
+
+def column_reach(radii, widths, spacing) -> float:
+    """The farthest horizontal distance (m) from a contact's centre at which a column's line can meet it.
+
+    A column pushes only where its vertical line meets the contact's lower
+    surface with a positive share (:meth:`~mass_net.soil_contact.SoilContact.columns`). On a wheel
+    (radius ``R``, width ``b``) that point lies on the cylinder, ``|lateral|
+    < b/2 + h`` from its middle plane along the axle (``h`` the column's half
+    width, :func:`column_area`), so at most ``sqrt(R^2 + (b/2 + h)^2)`` from
+    the centre in 3-D, whatever the axle's tilt (within the law's 72 degrees
+    of the horizontal), and no farther horizontally;
+    a sphere's (``widths`` ``None``) only under its disc, ``R``. The columns'
+    lines are the terrain balls' centres: the ball's radius adds nothing (the
+    contact grid built with ``reach + r_ball`` listed 28 columns per cell for
+    rover6 on 0.15 m balls, by this reach 16).
+    """
+    radii = np.asarray(radii, np.float64)
+    if widths is None:
+        return float(np.max(radii))
+    half = 0.5 * math.sqrt(column_area(spacing))
+    return float(np.max(np.hypot(radii, 0.5 * np.asarray(widths, np.float64) + half)))
+
+
+def column_share(offset, width, half_cell):
+    """The share of a column (half width ``half_cell``, m) at ``offset`` (m) from the middle of a ``width`` band."""
+    return jnp.clip((0.5 * width + half_cell - jnp.abs(offset)) / (2.0 * half_cell), 0.0, 1.0)

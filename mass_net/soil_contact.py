@@ -49,14 +49,13 @@ from mass_net import soil as soil_lib
 from mass_net.contact_grid import FAR, IN_RANGE, ContactGrid
 from mass_net.contacts import NEAREST, TerrainContact, wheel_law
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
+from mass_net.soil import column_area, column_reach
 
 __all__ = [
     "LAYER_DEPTH",
     "MIN_NORMAL_Z",
     "SHEAR_SATURATION",
     "SoilContact",
-    "column_area",
-    "column_reach",
     "soil_contact",
 ]
 
@@ -71,33 +70,6 @@ MIN_NORMAL_Z = 0.2
 #: bottom, a wheel entering a column from the side deep under its top (falling past the terrain's edge) got the
 #: elastic pressure of that whole depth in one step (a rover falling 130 m gained 0.56 MJ in 10 ms).
 LAYER_DEPTH = 2.0
-
-
-def column_area(spacing) -> float:
-    """Horizontal area (m^2) of a hex lattice cell of ``spacing`` (m): ``sqrt(3)/2 s^2``."""
-    return math.sqrt(3.0) / 2.0 * float(spacing) ** 2
-
-
-def column_reach(radii, widths, spacing) -> float:
-    """The farthest horizontal distance (m) from a contact's centre at which a column's line can meet it.
-
-    A column pushes only where its vertical line meets the contact's lower
-    surface with a positive share (:meth:`SoilContact.columns`). On a wheel
-    (radius ``R``, width ``b``) that point lies on the cylinder, ``|lateral|
-    < b/2 + h`` from its middle plane along the axle (``h`` the column's half
-    width, :func:`column_area`), so at most ``sqrt(R^2 + (b/2 + h)^2)`` from
-    the centre in 3-D, whatever the axle's tilt (within the law's 72 degrees
-    of the horizontal), and no farther horizontally;
-    a sphere's (``widths`` ``None``) only under its disc, ``R``. The columns'
-    lines are the terrain balls' centres: the ball's radius adds nothing (the
-    contact grid built with ``reach + r_ball`` listed 28 columns per cell for
-    rover6 on 0.15 m balls, by this reach 16).
-    """
-    radii = np.asarray(radii, np.float64)
-    if widths is None:
-        return float(np.max(radii))
-    half = 0.5 * math.sqrt(column_area(spacing))
-    return float(np.max(np.hypot(radii, 0.5 * np.asarray(widths, np.float64) + half)))
 
 
 class SoilContact(TerrainContact):
@@ -358,7 +330,7 @@ class SoilContact(TerrainContact):
             t = jnp.broadcast_to(-radius, dx.shape)
             disc = jnp.ones_like(t)
             q = (jnp.zeros_like(t), jnp.zeros_like(t), t)
-            share = _share(da, width, half_cell) * _share(along, length, half_cell)
+            share = soil_lib.column_share(da, width, half_cell) * soil_lib.column_share(along, length, half_cell)
         elif self.shape == "cylinder":
             quad_a = jnp.maximum(1.0 - a[2] * a[2], 0.1)  # an axle within 72 degrees of the horizontal
             quad_b = -da * a[2]
@@ -367,7 +339,7 @@ class SoilContact(TerrainContact):
             t = (-quad_b - vectors.safe_sqrt(jnp.maximum(disc, 0.0))) / quad_a  # the lower meeting point, z - X_z
             lateral = da + t * a[2]
             q = (dx - lateral * a[0], dy - lateral * a[1], t - lateral * a[2])  # axle to the surface point
-            share = _share(lateral, width, half_cell)
+            share = soil_lib.column_share(lateral, width, half_cell)
         else:
             disc = radius * radius - dx * dx - dy * dy
             t = -vectors.safe_sqrt(jnp.maximum(disc, 0.0))
@@ -542,11 +514,6 @@ class SoilContact(TerrainContact):
         if self.rocks is not None:
             load = load + self.rocks.normal_forces(x, v)
         return load > 0, jnp.maximum(jnp.max(cols["depth"], axis=-1), 0.0)
-
-
-def _share(offset, width, half_cell):
-    """The share of a column (half width ``half_cell``, m) at ``offset`` (m) from the middle of a ``width`` band."""
-    return jnp.clip((0.5 * width + half_cell - jnp.abs(offset)) / (2.0 * half_cell), 0.0, 1.0)
 
 
 def soil_contact(
