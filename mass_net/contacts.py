@@ -525,7 +525,10 @@ class TerrainContact:
         else:
             torque = drive.motor(drive.command_torques(x, self.command(x, v)), spin)
         spin = drive.advance_spin(spin, torque, vectors.sum_slices(traction, -1))
-        return self._scatter(x.shape[1])(on_contacts), flags, {"spin": spin}
+        force = self._scatter(x.shape[1])(on_contacts)
+        if drive.reaction:  # the motors' reaction couples on the body
+            force = force + drive.reaction_force(x, torque)
+        return force, flags, {"spin": spin}
 
     def _scatter(self, n_masses):
         cached = getattr(self, "_scatter_cache", None)

@@ -24,8 +24,12 @@ sides as ``F_left = F_lon / 2 - M / B`` and ``F_right = F_lon / 2 + M / B``
 (``B`` the track width), each side's force by its wheels equally: the command
 of wheel ``k`` is ``tau_k = r F_side / n_side``. The lateral part of ``F`` is
 not realised (wheels cannot push sideways). The motors' reaction on the
-chassis (a pitching moment) is not modelled: the point-mass hubs carry the
-traction.
+body: by default none (the point-mass hubs carry the traction, and the body
+feels no pitching moment of the motors); with ``reaction=True`` each motor's
+``-tau`` about its wheel's axle is a couple on the axle masses and the
+wheel's mount (:meth:`WheelDrive.reaction_force`), so the angular momentum
+of the body and the wheels' spins is kept (``tests/test_drive_reaction.py``).
+A track drive (:class:`TrackDrive`) has none.
 
 The hook that applies the traction and advances the spin is the ground
 contact (:class:`~mass_net.contacts.TerrainContact` with ``drive=``); the
@@ -137,6 +141,10 @@ class WheelDrive(_SkidSteered):
       peak_slip: ``s_peak`` of the traction law (:data:`PEAK_SLIP`).
       slip_velocity: the ground law's Coulomb core (m/s), which sets ``eps`` (:data:`SLIP_FLOOR`).
       smooth: the smooth motor and traction laws (gradients).
+      reaction: apply each motor's reaction, ``-tau a`` about its wheel's axle ``a``, to the body
+        (:meth:`reaction_force`: a couple on the wheel's axle masses and its
+        :attr:`~mass_net.vehicles.Vehicle.mounts` mass); off by default (the hubs carry the traction
+        and the body feels no pitching moment of the motors).
 
     Raises:
       ValueError: a vehicle without axles (not rolling wheels), or non-positive parameters.
@@ -155,6 +163,7 @@ class WheelDrive(_SkidSteered):
         peak_slip=PEAK_SLIP,
         slip_velocity=0.01,
         smooth=False,
+        reaction=False,
     ):
         if vehicle.contact_law != "rolling" or vehicle.axles is None or vehicle.dim != 3:
             raise ValueError(
@@ -183,6 +192,13 @@ class WheelDrive(_SkidSteered):
         self.slip_floor = max(SLIP_FLOOR, float(slip_velocity) / self.peak_slip)
         self.smooth = bool(smooth)
         self.side, self.n_side, self.track, self.lever = _steering(vehicle, x, x[self.wheels])
+        self.reaction = bool(reaction)
+        self.axles = np.asarray(vehicle.axles, np.int32)
+        self.mounts = None
+        if self.reaction:
+            if getattr(vehicle, "mounts", None) is None:
+                raise ValueError(f"{vehicle.kind}: no mounts for the motors' reaction (reaction=True)")
+            self.mounts = np.asarray(vehicle.mounts, np.int32)
 
     # -- state ---------------------------------------------------------------
     def init_state(self, x) -> dict:
@@ -200,6 +216,32 @@ class WheelDrive(_SkidSteered):
         r = jnp.asarray(self.radius, spin.dtype).reshape(shape)
         inertia = jnp.asarray(self.inertia, spin.dtype).reshape(shape)
         return spin + self.dt * (torque - r * traction) / inertia
+
+    def reaction_force(self, x, torque):
+        """The motors' reaction on the body ``(3, n, *batch)`` (N): a pure couple ``-tau_k a_k`` per wheel.
+
+        With ``a`` the wheel's axle direction (from its first to its second
+        axle mass, as the rolling law takes it: a forward spin is positive
+        about it), ``d`` the mount's offset from the axle line and ``h = |d|``:
+        a force ``-(tau / h) a x d^`` on the mount and its opposite on the
+        axle line at the mount's foot, shared by the two axle masses by the
+        lever rule. No net force; its moment is ``-tau a`` about any point.
+        """
+        out = jnp.zeros_like(x)
+        p, q, m = self.axles[:, 0], self.axles[:, 1], self.mounts
+        axle = [x[c, q] - x[c, p] for c in range(3)]
+        length, a = vectors.direction(tuple(axle))
+        offset = [x[c, m] - x[c, p] for c in range(3)]
+        along = vectors.dot(tuple(offset), a)
+        perp = tuple(o - along * ac for o, ac in zip(offset, a))
+        h, d = vectors.direction(perp)
+        u = _cross(a, d)
+        f = -torque / h  # (n_wheels, *batch)
+        share_q = along / length  # the foot's share on the second axle mass
+        for c in range(3):
+            fc = f * u[c]
+            out = out.at[c, m].add(fc).at[c, q].add(-share_q * fc).at[c, p].add(-(1.0 - share_q) * fc)
+        return out
 
     # -- stability -----------------------------------------------------------
     def traction_core(self, friction, load):

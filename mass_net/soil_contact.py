@@ -474,6 +474,8 @@ class SoilContact(TerrainContact):
             if self.command is not None:
                 torque = self.drive.motor(self.drive.command_torques(x, self.command(x, v)), spin)
             updates["spin"] = self.drive.advance_spin(spin, torque, along)
+            if self.drive.reaction:
+                reaction = self.drive.reaction_force(x, torque)
         on_contacts = jnp.stack([fn + ft for fn, ft in zip(cols["force"], tangential)])
         flat = self._flat(cols["index"], sinkage.shape[-1])
         # in range by construction (a candidate's ball, or the padding ball, of its own rollout's row)
@@ -484,6 +486,8 @@ class SoilContact(TerrainContact):
             .reshape(sinkage.shape)
         )
         force = self._scatter(x.shape[1])(on_contacts)
+        if self.spinning and self.drive.reaction:  # the motors' reaction couples on the body
+            force = force + reaction
         if self.drive is not None and not self.spinning and self.command is not None:
             force = force + self.drive.force(x, v, self.command(x, v))
         flags = cols["flags"]

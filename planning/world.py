@@ -571,6 +571,7 @@ def _wheel_drive(scenario, vehicle, net, smooth):
             max_torque=v.max_wheel_torque,
             max_speed=v.max_wheel_speed,
             inertia=v.wheel_inertia,
+            reaction=v.motor_reaction,
             wheel_mass=np.asarray(net.params.mass, np.float64)[vehicle.wheels],
             slip_velocity=scenario.terrain.slip_velocity,
             smooth=smooth,

@@ -169,6 +169,11 @@ BAD = [
     ("unknown_drive", _edit(_3D, 'kind = "rover6"', 'kind = "rover6"\ndrive = "legs"'), "vehicle.drive"),
     ("train_driven", _edit(_2D, "heading = 0.0", 'drive = "wheels"'), "vehicle.drive"),
     (
+        "string_motor_reaction",
+        _edit(_3D, 'kind = "rover6"', 'kind = "rover6"\nmotor_reaction = "yes"'),
+        "vehicle.motor_reaction",
+    ),
+    (
         "zero_max_wheel_torque",
         _edit(_3D, 'kind = "rover6"', 'kind = "rover6"\nmax_wheel_torque = 0.0'),
         "vehicle.max_wheel_torque",

@@ -159,6 +159,7 @@ def rover6(builder, spec: Rover6Spec = Rover6Spec(), *, start=(0.0, 0.0, 0.0), h
         dim=3,
         parts=part_names(masses, names),
         wheel_width=np.full(6, spec.wheel_width),
+        mounts=np.array([top for top in tops for _ in range(2)]),
     )
 
 

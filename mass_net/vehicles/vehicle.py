@@ -40,6 +40,9 @@ class Vehicle:
       sprockets: ``(n_tracks, 2)`` the two discs of each track's driven wheel (a tracked
         vehicle's rear wheels), what :class:`mass_net.drive.TrackDrive` drives; ``None``
         for a vehicle without tracks.
+      mounts: ``(n_wheels,)`` for each rolling wheel a mass of the body off its axle line
+        (rover6: its module's top), where a driven wheel's motor reaction couple is
+        applied (:class:`mass_net.drive.WheelDrive` with ``reaction=True``); or ``None``.
     """
 
     kind: str
@@ -56,6 +59,7 @@ class Vehicle:
     parts: tuple = ()
     wheel_width: np.ndarray | None = None
     sprockets: np.ndarray | None = None
+    mounts: np.ndarray | None = None
 
 
 def part_names(masses, names) -> tuple:

@@ -99,6 +99,10 @@ Top level (required unless a default is given):
 * ``wheel_inertia``: each driven wheel's inertia about its axle (kg*m^2; not a
   track's: its belt's balls are its inertia), positive (default ``m r^2``, the wheel's mass at its radius); the world
   builder refuses one too small for ``sim.dt`` (the spin's stability check).
+* ``motor_reaction = false``: with ``true``, each driven wheel's motor reacts on
+  the body (rover6, rigid6: ``-tau`` about the wheel's axle, a couple on its
+  axle and its module's top; :meth:`mass_net.drive.WheelDrive.reaction_force`),
+  so driving pitches the modules; by default the hubs carry the traction alone.
 * any other key is a parameter of the kind's spec dataclass in
   :mod:`mass_net.vehicles` (``TrainSpec`` for train, ``Rover6Spec`` for rover6
   and rigid6 (except ``locked``: rigid6 is rover6 locked), ``TrackedSpec`` for

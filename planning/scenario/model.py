@@ -88,7 +88,8 @@ class Vehicle:
     ``drive``: ``"towed"`` (the physical target pulls the vehicle) or ``"wheels"``
     (its motors drive the wheels, :mod:`mass_net.drive`), with each wheel's
     motor torque limit ``max_wheel_torque`` (N*m), no-load speed
-    ``max_wheel_speed`` (rad/s) and inertia ``wheel_inertia`` (kg*m^2, ``None``: ``m r^2``).
+    ``max_wheel_speed`` (rad/s) and inertia ``wheel_inertia`` (kg*m^2, ``None``: ``m r^2``);
+    ``motor_reaction``: the wheels' motors react on the body (rover6, rigid6).
 
     ``params`` holds the kind-specific spec parameters given in the file
     (fields of ``TrainSpec``, ``Rover6Spec`` or ``TrackedSpec``), a read-only
@@ -103,6 +104,7 @@ class Vehicle:
     max_wheel_torque: float = 60.0
     max_wheel_speed: float = 30.0
     wheel_inertia: float | None = None
+    motor_reaction: bool = False
     params: Mapping[str, Any] = dataclasses.field(default_factory=_Params)
 
     def __post_init__(self):

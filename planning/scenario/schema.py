@@ -131,6 +131,7 @@ VEHICLE = keys(
     max_wheel_torque=Number(gt=0, unit="N*m"),
     max_wheel_speed=Number(gt=0, unit="rad/s"),
     wheel_inertia=Number(gt=0, unit="kg*m^2"),
+    motor_reaction=Boolean(),
 )
 TERRAIN = keys(
     model.Terrain,
