@@ -42,14 +42,22 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from mass_net import laws, vectors
 from mass_net import soil as soil_lib
 from mass_net.contact_grid import FAR, IN_RANGE, ContactGrid
 from mass_net.contacts import NEAREST, TerrainContact, wheel_law
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
+from mass_net.soil import column_area, column_reach
 
-__all__ = ["LAYER_DEPTH", "MIN_NORMAL_Z", "SHEAR_SATURATION", "SoilContact", "column_area", "soil_contact"]
+__all__ = [
+    "LAYER_DEPTH",
+    "MIN_NORMAL_Z",
+    "SHEAR_SATURATION",
+    "SoilContact",
+    "soil_contact",
+]
 
 #: ``|j|`` is clipped at this many shear moduli ``K``: there ``1 - exp(-7) = 0.999`` of the strength is
 #: mobilised, and a reversed slip unwinds the displacement in a bounded time.
@@ -62,11 +70,6 @@ MIN_NORMAL_Z = 0.2
 #: bottom, a wheel entering a column from the side deep under its top (falling past the terrain's edge) got the
 #: elastic pressure of that whole depth in one step (a rover falling 130 m gained 0.56 MJ in 10 ms).
 LAYER_DEPTH = 2.0
-
-
-def column_area(spacing) -> float:
-    """Horizontal area (m^2) of a hex lattice cell of ``spacing`` (m): ``sqrt(3)/2 s^2``."""
-    return math.sqrt(3.0) / 2.0 * float(spacing) ** 2
 
 
 class SoilContact(TerrainContact):
@@ -83,18 +86,27 @@ class SoilContact(TerrainContact):
         soil layer ends at :data:`LAYER_DEPTH` times it (no force on a wheel deeper: it left the soil).
       plate_lengths: ``(n_contacts,)`` lengths (m, along the heading) to make each contact a flat
         horizontal ``b x l`` plate (a bevameter's, a track shoe's) instead of a cylinder.
+      ball_radius: the terrain balls' radius (m) when the grid lists the columns by their lines (built
+        with radius 0 and :func:`column_reach`, as :func:`soil_contact` does): a column's top is its
+        ball's top; ``None``: the grid's own radii (a grid of the balls).
       Other keywords: the ground law's rolling resistance and its regularisation, ``smooth``,
       ``smoothing`` (m, of the soil's kinks too), ``load`` (N per contact, for the check),
       ``drive`` (driven wheels: their spin, key ``"spin"``; their slip ``v - omega r`` along the
       heading shears the soil, and the shear's force along the heading loads the spin), as
       :class:`TerrainContact`.
 
-    The state (:meth:`init_state`): ``"sinkage"`` ``(n_balls + 1, *batch)``
-    (m, the last row the grid's padding ball) and ``"shear"`` ``(2,
-    n_contacts, *batch)`` (m).
+    The state (:meth:`init_state`): ``"sinkage"`` ``(*batch, n_balls + 1)``
+    (m, the last entry the grid's padding ball; the batch axes first, see
+    :attr:`BATCH_FIRST`) and ``"shear"`` ``(2, n_contacts, *batch)`` (m).
     """
 
     stateful = True
+    #: The state's keys whose leaves hold the batch axes first in the kernel layout too (the others: last).
+    #: A rollout's wheels read and write the few columns under them: in one rollout's row of the sinkage
+    #: they lie a few lattice rows apart, a few cache lines, where with the batch innermost every column of
+    #: every rollout was a line of its own (rover6 at batch 1024: the sinkage's gather and scatter were 36 %
+    #: of the step).
+    BATCH_FIRST = ("sinkage",)
 
     def __init__(
         self,
@@ -109,9 +121,12 @@ class SoilContact(TerrainContact):
         rocks: TerrainContact | None = None,
         max_sinkage=0.1,
         plate_lengths=None,
+        ball_radius=None,
         **kwargs,
     ):
         super().__init__(grid, masses, radii, **kwargs)
+        if ball_radius is not None:  # the columns' tops: the balls' (the grid's radius 0 lists them by their lines)
+            self._ball_radii = np.append(np.full(grid.centers.shape[0], float(ball_radius)), 0.0)
         problems = soil.problems()
         if problems:
             raise ValueError(f"soil.{problems[0][0]} {problems[0][1]}")
@@ -135,12 +150,17 @@ class SoilContact(TerrainContact):
         self.max_sinkage = float(max_sinkage)
 
     # -- state ----------------------------------------------------------------
+    @property
+    def spinning(self) -> bool:
+        """Whether the contacts are driven wheels with a spin state (a :class:`~mass_net.drive.WheelDrive`)."""
+        return self.drive is not None and getattr(self.drive, "stateful", True)
+
     def init_state(self, x) -> dict:
         """The undisturbed soil and no shear, for kernel positions ``x`` ``(dim, n, *batch)``."""
         batch = x.shape[2:]
-        spin = {} if self.drive is None else self.drive.init_state(x)
+        spin = self.drive.init_state(x) if self.spinning else {}
         return {
-            "sinkage": jnp.zeros((self.grid.centers.shape[0] + 1, *batch), x.dtype),
+            "sinkage": jnp.zeros((*batch, self.grid.centers.shape[0] + 1), x.dtype),
             "shear": jnp.zeros((2, self.masses.size, *batch), x.dtype),
             **spin,
         }
@@ -149,20 +169,20 @@ class SoilContact(TerrainContact):
         """Bytes of the hook's state per rollout (``itemsize``: of the precision): the sinkage per terrain
         ball, the shear per contact and the driven wheels' spin (the evaluator counts its copies)."""
         own = itemsize * (self.grid.centers.shape[0] + 1 + 2 * self.masses.size)
-        return own + (0 if self.drive is None else self.drive.state_bytes(itemsize))
+        return own + (self.drive.state_bytes(itemsize) if self.spinning else 0)
 
     # -- data -------------------------------------------------------------------
     def parameters(self) -> dict:
-        """:meth:`TerrainContact.parameters` and the grid's ball table (which ball each candidate is)."""
+        """:meth:`TerrainContact.parameters` (its ``rows`` the columns' :meth:`rows`) and the cells' floors."""
         out = super().parameters()
-        out["table"] = self.grid.table
+        out["floor"] = self.floors()
         if self.rocks is not None:
             out["rocks"] = self.rocks.parameters()
         return out
 
     def bind(self, parameters) -> SoilContact:
         other = super().bind(parameters)
-        vars(other)["_bound_table"] = parameters["table"]
+        vars(other)["_bound_floor"] = parameters["floor"]
         if self.rocks is not None:
             other.rocks = self.rocks.bind(parameters["rocks"])
         return other
@@ -210,6 +230,9 @@ class SoilContact(TerrainContact):
         if self.rocks is not None:
             kr, zr = self.rocks.stability_terms(n_masses)
             k, z = k + kr, z + zr
+        if self.drive is not None and not self.spinning:  # a track drive's motors
+            kd, zd = self.drive.stability_terms(n_masses)
+            k, z = k + kd, z + zd
         return k, z
 
     def integrator(self, topology, dt, **kwargs):
@@ -217,9 +240,28 @@ class SoilContact(TerrainContact):
         return TerrainContact.integrator(self.with_dt(dt), topology, dt, **kwargs)
 
     # -- kernel ---------------------------------------------------------------
-    def _table(self):
-        bound = getattr(self, "_bound_table", None)
-        return jnp.asarray(self.grid.table if bound is None else bound)
+    def rows(self) -> np.ndarray:
+        """One row per cell (and the outside row): ``(n_cells + 1, 4, capacity)`` float64, the columns' ``x``,
+        ``y``, top (their balls' tops) and ball index (exact in float32 below 2^24 balls): all a contact
+        needs of its cell in one gather (a second gather of the indices alone took 6 % of the step)."""
+        cache = getattr(self, "_soil_rows", None)
+        if cache is None:
+            table = self.grid.table
+            centers = self.grid.padded_centers()
+            columns = [centers[table, 0], centers[table, 1], centers[table, 2] + self._ball_radii[table], table]
+            cache = np.stack([np.asarray(c, np.float64) for c in columns], axis=1)
+            if self.grid.centers.shape[0] >= 2**24:
+                raise ValueError("a soil of 2^24 terrain balls or more: their indices are not exact in float32")
+            self._soil_rows = cache
+        return cache
+
+    def floors(self) -> np.ndarray:
+        """``(n_cells + 1,)`` float64: each cell's floor (:meth:`TerrainContact.rows`' fifth line)."""
+        return super().rows()[:, 4, 0]
+
+    def _floors(self, dtype):
+        bound = getattr(self, "_bound_floor", None)
+        return jnp.asarray(self.floors() if bound is None else bound, dtype)
 
     def columns(self, x, v, sinkage):
         """The column law for every contact ball and candidate.
@@ -231,40 +273,64 @@ class SoilContact(TerrainContact):
         candidate's total sinkage under the wheel, m, ``-FAR`` where none),
         ``index`` (the candidates' ball indices) and ``flags``.
         """
-        s = self.soil
-        smooth, w = self.smooth, self.smoothing
         idx_m = self.masses
         xw = jnp.take(x, idx_m, axis=1, mode=IN_RANGE)
         vw = jnp.take(v, idx_m, axis=1, mode=IN_RANGE)
         cells, inside = self.grid.cells(xw[:2])
-        rows = jnp.take(self._rows(x.dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 5, C)
-        index = jnp.take(self._table(), cells, axis=0, mode=IN_RANGE)  # (W, *b, C)
-        floor = rows[..., 4, 0]
-        nb = x.ndim - 2
-        shape1 = (len(idx_m),) + (1,) * nb + (1,)
-        radius = jnp.asarray(self.radii, x.dtype).reshape(shape1)
-        width = jnp.asarray(self.widths, x.dtype).reshape(shape1)
-        modulus = jnp.asarray(s.k_c / self.widths + s.k_phi, x.dtype).reshape(shape1)
-        dx = rows[..., 0, :] - xw[0][..., None]
-        dy = rows[..., 1, :] - xw[1][..., None]
-        top = rows[..., 2, :] + rows[..., 3, :]
+        floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
         if self.relief is not None:  # the ground under each contact ball moves by the relief there
             lift = self.relief.at(xw[0], xw[1])  # (W, *b)
-            top, floor = top + lift[..., None], floor + lift
-        half_cell = 0.5 * math.sqrt(self.area)
+            floor = floor + lift
+        else:
+            lift = None
+        a = None
         if self.law == "rolling":
             a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
             axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
-            _, a = vectors.direction(tuple(axle[c] for c in range(3)))
+            a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
+        # The law in a branch of its own, skipped when no contact is over the grid (every candidate the far
+        # padding ball): as for the rigid contact's law (mass_net.contacts), the branch keeps XLA CPU from fusing
+        # the law into each consumer of its outputs (the sinkage's scatter recomputed the columns' law).
+        operands = (xw, vw, cells, a, lift, sinkage)
+        out = lax.cond(jnp.any(inside), self._column_law, self._no_columns, operands)
+        over = (xw[2] < floor) | (out.pop("sunk") > self.max_sinkage)
+        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
+            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
+        )
+        out["flags"] = flags.astype(jnp.int32)
+        out["axle"] = None if self.shape != "cylinder" else a
+        return out
+
+    def _column_law(self, operands):
+        """The columns' law (see :meth:`columns`): its dict without ``flags`` and ``axle``, with ``sunk`` (the
+        deepest total sinkage under each contact, for the overflow flag, m)."""
+        xw, vw, cells, a, lift, sinkage = operands
+        s = self.soil
+        smooth, w = self.smooth, self.smoothing
+        dtype = xw.dtype
+        rows = jnp.take(self._rows(dtype), cells, axis=0, mode=IN_RANGE)  # (W, *b, 4, C)
+        index = rows[..., 3, :].astype(jnp.int32)  # (W, *b, C)
+        nb = xw.ndim - 2
+        shape1 = (len(self.masses),) + (1,) * nb + (1,)
+        radius = jnp.asarray(self.radii, dtype).reshape(shape1)
+        width = jnp.asarray(self.widths, dtype).reshape(shape1)
+        modulus = jnp.asarray(s.k_c / self.widths + s.k_phi, dtype).reshape(shape1)
+        dx = rows[..., 0, :] - xw[0][..., None]
+        dy = rows[..., 1, :] - xw[1][..., None]
+        top = rows[..., 2, :]
+        if lift is not None:
+            top = top + lift[..., None]
+        half_cell = 0.5 * math.sqrt(self.area)
+        if a is not None:
             a = tuple(c[..., None] for c in a)
             da = dx * a[0] + dy * a[1]
         if self.shape == "plate":  # a horizontal b x l plate, its bottom R under the mass, b along the axle
             along = -dx * a[1] + dy * a[0]
-            length = jnp.asarray(self.lengths, x.dtype).reshape(shape1)
+            length = jnp.asarray(self.lengths, dtype).reshape(shape1)
             t = jnp.broadcast_to(-radius, dx.shape)
             disc = jnp.ones_like(t)
             q = (jnp.zeros_like(t), jnp.zeros_like(t), t)
-            share = _share(da, width, half_cell) * _share(along, length, half_cell)
+            share = soil_lib.column_share(da, width, half_cell) * soil_lib.column_share(along, length, half_cell)
         elif self.shape == "cylinder":
             quad_a = jnp.maximum(1.0 - a[2] * a[2], 0.1)  # an axle within 72 degrees of the horizontal
             quad_b = -da * a[2]
@@ -273,7 +339,7 @@ class SoilContact(TerrainContact):
             t = (-quad_b - vectors.safe_sqrt(jnp.maximum(disc, 0.0))) / quad_a  # the lower meeting point, z - X_z
             lateral = da + t * a[2]
             q = (dx - lateral * a[0], dy - lateral * a[1], t - lateral * a[2])  # axle to the surface point
-            share = _share(lateral, width, half_cell)
+            share = soil_lib.column_share(lateral, width, half_cell)
         else:
             disc = radius * radius - dx * dx - dy * dy
             t = -vectors.safe_sqrt(jnp.maximum(disc, 0.0))
@@ -291,7 +357,7 @@ class SoilContact(TerrainContact):
         if sinkage is None:  # the undisturbed soil
             z_p = jnp.zeros_like(depth)
         else:
-            z_p = jnp.take(sinkage.reshape(-1), self._flat(index, sinkage.shape[0]), mode=IN_RANGE)
+            z_p = jnp.take(sinkage.reshape(-1), self._flat(index, sinkage.shape[-1]), mode=IN_RANGE)
         z_new = soil_lib.plastic_sinkage(depth, z_p, modulus, s.n, s.elastic_modulus, smooth=smooth, smoothing=w)
         elastic = depth - z_new
         touching = laws.heaviside(elastic, smooth, w)
@@ -301,10 +367,6 @@ class SoilContact(TerrainContact):
         load = pressure * (self.area * share)
         push = load / jnp.maximum(nz, MIN_NORMAL_Z) / radius  # along -q, per unit length of q
         force = tuple(jnp.sum(-push * qc, axis=-1) for qc in q)
-        over = (xw[2] < floor) | (sunk > self.max_sinkage)
-        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
-            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
-        )
         return {
             "force": force,
             "load": jnp.sum(load, axis=-1),
@@ -312,18 +374,30 @@ class SoilContact(TerrainContact):
             "sinkage": z_new,
             "depth": depth,
             "index": index,
-            "flags": flags.astype(jnp.int32),
-            "axle": None if self.shape != "cylinder" else tuple(c[..., 0] for c in a),
+            "sunk": sunk,
+        }
+
+    def _no_columns(self, operands):
+        """What :meth:`_column_law` gives when no contact is over the grid: every candidate the padding ball."""
+        xw = operands[0]
+        zero = jnp.zeros(xw.shape[1:], xw.dtype)
+        per_candidate = xw.shape[1:] + (self.grid.capacity,)
+        return {
+            "force": (zero, zero, zero),
+            "load": zero,
+            "area": zero,
+            "sinkage": jnp.zeros(per_candidate, xw.dtype),
+            "depth": jnp.full(per_candidate, -FAR, xw.dtype),
+            "index": jnp.full(per_candidate, self.grid.centers.shape[0], jnp.int32),
+            "sunk": jnp.full(xw.shape[1:], -FAR, xw.dtype),
         }
 
     @staticmethod
     def _flat(index, n_rows):
-        """Flat indices into a ``(n_rows, *batch)`` array of ``index`` ``(W, *batch, C)`` ball rows."""
+        """Flat indices into a ``(*batch, n_rows)`` array of ``index`` ``(W, *batch, C)`` ball rows."""
         batch = index.shape[1:-1]
-        size = math.prod(batch)
-        lane = jnp.arange(size, dtype=jnp.int32).reshape((1, *batch, 1))
-        del n_rows
-        return index * size + lane
+        lane = jnp.arange(math.prod(batch), dtype=jnp.int32).reshape((1, *batch, 1))
+        return lane * n_rows + index
 
     def traction(self, vw, cols, shear, belt=None):
         """``(force, j, traction)``: the soil's tangential force on each contact (a tuple-vector), the new
@@ -390,7 +464,7 @@ class SoilContact(TerrainContact):
         vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
         cols = self.columns(x, v, sinkage)
         updates = {}
-        if self.drive is None:
+        if not self.spinning:  # towed, or a track drive's sprockets (their force below): the balls' own slip
             tangential, shear_new, _ = self.traction(vw, cols, shear)
         else:
             spin = extra["spin"]
@@ -400,10 +474,22 @@ class SoilContact(TerrainContact):
             if self.command is not None:
                 torque = self.drive.motor(self.drive.command_torques(x, self.command(x, v)), spin)
             updates["spin"] = self.drive.advance_spin(spin, torque, along)
+            if self.drive.reaction:
+                reaction = self.drive.reaction_force(x, torque)
         on_contacts = jnp.stack([fn + ft for fn, ft in zip(cols["force"], tangential)])
-        flat = self._flat(cols["index"], sinkage.shape[0])
-        sinkage_new = sinkage.reshape(-1).at[flat.reshape(-1)].max(cols["sinkage"].reshape(-1)).reshape(sinkage.shape)
+        flat = self._flat(cols["index"], sinkage.shape[-1])
+        # in range by construction (a candidate's ball, or the padding ball, of its own rollout's row)
+        sinkage_new = (
+            sinkage.reshape(-1)
+            .at[flat.reshape(-1)]
+            .max(cols["sinkage"].reshape(-1), mode="promise_in_bounds")
+            .reshape(sinkage.shape)
+        )
         force = self._scatter(x.shape[1])(on_contacts)
+        if self.spinning and self.drive.reaction:  # the motors' reaction couples on the body
+            force = force + reaction
+        if self.drive is not None and not self.spinning and self.command is not None:
+            force = force + self.drive.force(x, v, self.command(x, v))
         flags = cols["flags"]
         if self.rocks is not None:
             rock_force, rock_flags = self.rocks(x, v, params_k, step)
@@ -432,11 +518,6 @@ class SoilContact(TerrainContact):
         if self.rocks is not None:
             load = load + self.rocks.normal_forces(x, v)
         return load > 0, jnp.maximum(jnp.max(cols["depth"], axis=-1), 0.0)
-
-
-def _share(offset, width, half_cell):
-    """The share of a column (half width ``half_cell``, m) at ``offset`` (m) from the middle of a ``width`` band."""
-    return jnp.clip((0.5 * width + half_cell - jnp.abs(offset)) / (2.0 * half_cell), 0.0, 1.0)
 
 
 def soil_contact(
@@ -468,27 +549,26 @@ def soil_contact(
         :class:`~mass_net.contacts.TerrainContact` of their own (:attr:`SoilContact.rocks`).
       spacing: the terrain lattice's spacing (m); default its ball radius (the lattice's default).
       max_sinkage: deepest total sinkage under a wheel before the overflow flag is raised (m); the
-        grid keeps every candidate a wheel sunk that deep can meet.
+        soil layer ends at :data:`LAYER_DEPTH` times it. The grid lists every column whose line can
+        meet a contact in the cell (:func:`column_reach`).
       capacity, cell_size, smooth, smoothing, gravity, memory_budget, drive: as
         :func:`~mass_net.contacts.terrain_contact` (a driven wheel's slip shears the soil).
     """
     centers = np.asarray(terrain.centers, np.float64)
     rolling = vehicle.contact_law == "rolling"
-    reach = float(np.max(vehicle.wheel_radius))
+    spacing = float(terrain.radius) if spacing is None else float(spacing)
     if rolling:
         widths = getattr(vehicle, "wheel_width", None) if widths is None else widths
         if widths is None:
             raise ValueError(f"the {vehicle.kind}'s wheels have no width (wheel_width): soil needs it")
-        # a wheel of width b meets columns up to sqrt(R^2 + (b/2)^2) away from its centre
-        reach = float(np.max(np.hypot(vehicle.wheel_radius, 0.5 * np.asarray(widths))))
+    # the columns by their lines (radius 0): those whose line can meet a contact in the cell (column_reach);
+    # no floor: a column deep under a wheel is outside the layer, and a wheel sunk past max_sinkage is flagged
     grid = ContactGrid(
         centers,
-        float(terrain.radius),
-        reach,
+        0.0,
+        column_reach(vehicle.wheel_radius, widths if rolling else None, spacing),
         cell_size=cell_size or 0.5 * float(terrain.radius),
         capacity=capacity,
-        floor_radius=float(np.min(vehicle.wheel_radius)),
-        max_penetration=max_sinkage + float(terrain.radius),
         memory_budget=memory_budget,
     )
     law = terrain.law
@@ -518,8 +598,9 @@ def soil_contact(
         vehicle.wheel_radius,
         **wheel_law(vehicle, law),
         soil=soil,
-        spacing=float(terrain.radius) if spacing is None else float(spacing),
+        spacing=spacing,
         widths=widths if rolling else None,
+        ball_radius=float(terrain.radius),
         rocks=rocks,
         max_sinkage=max_sinkage,
         smooth=smooth,

@@ -56,6 +56,11 @@ class State:
         beyond the position limit, ``-1`` while none.
       flags: int32 bit set of run-time faults raised by force hooks since the
         start (:data:`FLAG_CONTACT_OVERFLOW`, :data:`FLAG_OFF_TERRAIN`).
+      extra: the stateful force hooks' state (:attr:`KernelState.extra`: a
+        driven wheel's spin, a plastic soil's sinkage and shear), each leaf with
+        the batch axes first; ``{}`` at the start (the hooks' own start is then
+        taken) and when no hook keeps state. A rollout continued from a
+        returned state continues its hooks' state too.
     """
 
     position: jnp.ndarray
@@ -63,6 +68,7 @@ class State:
     step: jnp.ndarray
     first_bad_step: jnp.ndarray
     flags: jnp.ndarray
+    extra: dict = dataclasses.field(default_factory=dict)
 
     @property
     def previous_position(self):
@@ -87,7 +93,9 @@ class KernelState:
       flags: ``(*batch)`` int32 bit set, as in :class:`State`.
       extra: the state of the stateful force hooks, ``{key: array (..., *batch)}``
         with the batch axes innermost (a driven wheel's spin ``"spin"``,
-        see :mod:`mass_net.drive`); ``{}`` when no hook keeps state. A hook
+        see :mod:`mass_net.drive`), but for the keys a hook names in its
+        ``BATCH_FIRST`` (a plastic soil's ``"sinkage"``, ``(*batch, ...)``);
+        ``{}`` when no hook keeps state. A hook
         with ``stateful = True`` gives its start (``init_state(x)``) and
         updates it every step (see :class:`~mass_net.integrate.Hooks`).
     """
@@ -113,8 +121,16 @@ class KernelState:
         )
 
     @classmethod
-    def from_state(cls, state: State, extra=None) -> KernelState:
-        """A :class:`State` (public layout) in the kernel layout, with the hooks' state ``extra`` (``{}``)."""
+    def from_state(cls, state: State, extra=None, batch_first=()) -> KernelState:
+        """A :class:`State` (public layout) in the kernel layout.
+
+        The hooks' state is the state's own (:attr:`State.extra`, its batch
+        axes moved innermost but for the keys in ``batch_first``) when it
+        carries one, else ``extra`` (kernel layout; ``{}`` when ``None``).
+        """
+        nb = state.position.ndim - 2
+        if state.extra:
+            extra = {k: v if k in batch_first else _batch_last(v, nb) for k, v in state.extra.items()}
         return cls(
             to_kernel(state.position),
             to_kernel(state.displacement),
@@ -124,10 +140,17 @@ class KernelState:
             dict(extra or {}),
         )
 
-    def to_state(self) -> State:
-        """This state in the public layout."""
+    def to_state(self, batch_first=()) -> State:
+        """This state in the public layout, the hooks' state included (:attr:`State.extra`; the leaves of the
+        keys in ``batch_first`` hold the batch axes first already)."""
+        nb = self.position.ndim - 2
         return State(
-            from_kernel(self.position), from_kernel(self.displacement), self.step, self.first_bad_step, self.flags
+            from_kernel(self.position),
+            from_kernel(self.displacement),
+            self.step,
+            self.first_bad_step,
+            self.flags,
+            {k: v if k in batch_first else _batch_first(v, nb) for k, v in self.extra.items()},
         )
 
     @property
@@ -149,6 +172,16 @@ class Trajectory:
     position: jnp.ndarray
     velocity: jnp.ndarray
     step: jnp.ndarray
+
+
+def _batch_last(leaf, nb):
+    """A hook state's leaf from the public layout (``nb`` batch axes first) to the kernel's (batch axes last)."""
+    return jnp.moveaxis(leaf, tuple(range(nb)), tuple(range(leaf.ndim - nb, leaf.ndim))) if nb else leaf
+
+
+def _batch_first(leaf, nb):
+    """A hook state's leaf from the kernel layout (``nb`` batch axes last) to the public one (batch axes first)."""
+    return jnp.moveaxis(leaf, tuple(range(leaf.ndim - nb, leaf.ndim)), tuple(range(nb))) if nb else leaf
 
 
 def to_kernel(x):

@@ -88,16 +88,21 @@ Top level (required unless a default is given):
 * ``heading = 0.0``: rad, about z, from the x axis.
 * ``tip_over_deg = 45.0``: tilt (degrees) counted as tipping over, in (0, 180].
 * ``drive = "towed"``: ``"towed"`` (the physical target pulls the vehicle's
-  pull masses, the paper's construction) or ``"wheels"`` (rover6 and rigid6
-  only: each wheel has a spin and a torque-limited motor, and the target's
-  pull is the motors' command, skid-steered; :mod:`mass_net.drive`). The
-  train and the tracked vehicle stay towed (``"wheels"`` is refused).
-* ``max_wheel_torque = 60.0``: each driven wheel's motor torque limit (N*m), positive.
+  pull masses, the paper's construction) or ``"wheels"`` (rover6 and rigid6:
+  each wheel has a spin and a torque-limited motor; tracked: each track's rear
+  wheel is a motor's sprocket pushing its belt; the target's pull is the
+  motors' command, skid-steered; :mod:`mass_net.drive`). The train stays
+  towed (``"wheels"`` is refused).
+* ``max_wheel_torque = 60.0``: each driven wheel's (or sprocket's) motor torque limit (N*m), positive.
 * ``max_wheel_speed = 30.0``: each motor's no-load speed (rad/s), positive; its
   torque falls linearly from the limit at stall to zero there.
-* ``wheel_inertia``: each driven wheel's inertia about its axle (kg*m^2),
-  positive (default ``m r^2``, the wheel's mass at its radius); the world
+* ``wheel_inertia``: each driven wheel's inertia about its axle (kg*m^2; not a
+  track's: its belt's balls are its inertia), positive (default ``m r^2``, the wheel's mass at its radius); the world
   builder refuses one too small for ``sim.dt`` (the spin's stability check).
+* ``motor_reaction = false``: with ``true``, each driven wheel's motor reacts on
+  the body (rover6, rigid6: ``-tau`` about the wheel's axle, a couple on its
+  axle and its module's top; :meth:`mass_net.drive.WheelDrive.reaction_force`),
+  so driving pitches the modules; by default the hubs carry the traction alone.
 * any other key is a parameter of the kind's spec dataclass in
   :mod:`mass_net.vehicles` (``TrainSpec`` for train, ``Rover6Spec`` for rover6
   and rigid6 (except ``locked``: rigid6 is rover6 locked), ``TrackedSpec`` for
@@ -153,7 +158,8 @@ Top level (required unless a default is given):
 ``[soil]`` (optional, with ``terrain.soil = "plastic"`` only; refused on a rigid terrain):
 
 * ``preset = "dry_sand"``: a named soil of :data:`mass_net.soil.SOILS`:
-  ``"dry_sand"``, ``"clay"`` (Wong's tables) or ``"lunar_regolith"`` (Chrono's SCM demo).
+  ``"dry_sand"``, ``"clay"`` (Wong's Table 2.3) or ``"lunar_regolith"`` (Chrono's Viper demo on SCM);
+  their sources, and the numbers not verified, in :mod:`mass_net.soil`.
 * ``k_c`` (N/m^(n+1)), ``k_phi`` (N/m^(n+2)): Bekker's moduli, non-negative,
   not both 0; ``n``: the exponent, in (0, 2.5]; ``cohesion`` (Pa), non-negative;
   ``friction_angle`` (degrees), in [0, 85]; ``shear_modulus``: Janosi's K (m),

@@ -56,7 +56,7 @@ SOURCES = ("plane", "heightfield", "mesh", "hills", "rocks", "ramp")
 DRIVES = ("towed", "wheels")
 SOILS = ("rigid", "plastic")  # [terrain] soil
 SOIL_PRESETS = ("dry_sand", "clay", "lunar_regolith")  # the names of mass_net.soil.SOILS (a test holds them equal)
-DRIVEN_KINDS = ("rover6", "rigid6")  # the kinds on rolling wheels, which mass_net.drive can drive
+DRIVEN_KINDS = ("rover6", "rigid6", "tracked")  # rolling wheels or sprockets, which mass_net.drive can drive
 MESHINGS = ("direct", "dynamic")
 METHODS = ("adam", "cem", "random", "hybrid", "smooth", "horizon", "gcem")
 PRECISIONS = ("float32", "float64")
@@ -131,6 +131,7 @@ VEHICLE = keys(
     max_wheel_torque=Number(gt=0, unit="N*m"),
     max_wheel_speed=Number(gt=0, unit="rad/s"),
     wheel_inertia=Number(gt=0, unit="kg*m^2"),
+    motor_reaction=Boolean(),
 )
 TERRAIN = keys(
     model.Terrain,
