@@ -25,6 +25,10 @@ from tests.determinism_probe import CHUNKS, PROBES
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# one xdist worker runs this module (--dist loadgroup): the probe subprocesses (`probe_runs`) run once, not
+# once on each worker that a test of the module lands on
+pytestmark = pytest.mark.xdist_group("determinism")
+
 
 def _cpu_flags() -> set[str]:
     try:

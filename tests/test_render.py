@@ -20,6 +20,8 @@ from planning.render import render
 from planning.world import build_world
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+# one xdist worker runs this module (--dist loadgroup): the worlds are evaluated once (module fixtures), not on each
+pytestmark = pytest.mark.xdist_group("render")
 
 ROVER = """
 schema = 1

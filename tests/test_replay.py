@@ -23,6 +23,9 @@ from planning.world import build_world
 from tests.test_planning import LINE
 from tests.test_render import ROVER
 
+# one xdist worker runs this module (--dist loadgroup): the rover is evaluated once (module fixture), not on each
+pytestmark = pytest.mark.xdist_group("replay")
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 SHIFTS = np.array([[[0.0, 0.0]], [[0.3, -0.3]], [[0.0, 0.6]]])
 

@@ -18,6 +18,9 @@ import trimesh
 
 from mass_net import memory, terrain
 
+# one xdist worker runs this module (--dist loadgroup): the ball mesh (module fixture, ~4 s) is built once
+pytestmark = pytest.mark.xdist_group("terrain")
+
 TOLERANCE = 0.25  # of r: distance of each centre to the surface, and of the top envelope
 
 
