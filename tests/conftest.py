@@ -16,3 +16,33 @@ def x64():
     """Run the test body with float64 enabled."""
     with jax.enable_x64(True):
         yield
+
+
+# The longest tests (tens of seconds each on a quiet 2-core machine, minutes on a loaded one; from
+# `--durations`), by node id without parameters. Under xdist they are handed out first: a long test
+# handed out last leaves the other worker idle for its whole length (the suite's tail). Only the order
+# of the ungrouped tests changes (xdist_group work units go first either way); `-n 0` keeps the file order.
+LONGEST_FIRST = (
+    "tests/test_notebooks.py::test_target_tuning_notebook_compares_methods_from_a_failing_start",
+    "tests/test_tune.py::test_robust_tuning_beats_nominal_tuning_on_fresh_worlds",
+    "tests/test_tune.py::test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory",
+    "tests/test_vehicles.py::test_tracked_vehicle_rides_on_its_belts",
+    "tests/test_tune.py::test_tune_gets_the_rover_past_the_rock",
+    "tests/test_transforms.py::test_checkpointed_gradient_equals_plain_gradient",
+    "tests/test_vehicles.py::test_rover6_at_rest_on_flat_ground",
+    "tests/test_drive.py::test_driven_rover6_climbs_below_the_friction_bound_and_slides_back_above_it",
+    "tests/test_vehicles.py::test_rover6_keeps_all_wheels_on_hills_better_than_rigid6",
+    "tests/test_uncertainty.py::test_a_sampled_world_rolls_out_like_a_world_built_with_its_values",
+    "tests/test_transforms.py::test_jit_equals_eager",
+    "tests/test_fuzz_check.py::test_check_of_a_mutated_3d_example_loads_or_names_the_key",
+    "tests/test_notebooks.py::test_soft_ground_notebook_sinks_shears_and_leaves_ruts",
+    "tests/test_notebooks.py::test_plan_from_map_notebook_plans_through_the_pass_and_judges_the_plan",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under xdist, move the :data:`LONGEST_FIRST` tests to the front, in that order (a stable sort)."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        return
+    rank = {nodeid: i for i, nodeid in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("[", 1)[0], len(rank)))
