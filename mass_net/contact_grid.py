@@ -104,20 +104,7 @@ class ContactGrid:
             "use larger cells or fewer balls",
         )
         cell_of = np.minimum(((centers[:, :2] - lo) // cell_size).astype(np.int64), shape - 1)
-        cells, balls, dists = [], [], []
-        for di in range(-span, span + 1):
-            for dj in range(-span, span + 1):
-                target = cell_of - (di, dj)
-                valid = np.all((target >= 0) & (target < shape), axis=1)
-                rect_lo = lo + target[valid] * cell_size
-                nearest = np.clip(centers[valid, :2], rect_lo, rect_lo + cell_size)
-                dist = np.linalg.norm(centers[valid, :2] - nearest, axis=1)
-                ok = dist <= reach + radii[valid]
-                members = np.flatnonzero(valid)[ok]
-                cells.append(target[valid][ok, 0] * shape[1] + target[valid][ok, 1])
-                balls.append(members)
-                dists.append(dist[ok])
-        cells, balls, dists = np.concatenate(cells), np.concatenate(balls), np.concatenate(dists)
+        cells, balls, dists = _cells_within(centers, radii, reach, lo, cell_size, shape, cell_of, span)
         floor = np.full(n_cells + 1, -np.inf)
         if floor_radius is not None and max_penetration is not None:
             # A contact ball (radius >= floor_radius) that penetrates no terrain
@@ -215,3 +202,32 @@ class ContactGrid:
         candidates = jnp.take(jnp.asarray(self.table), cells, axis=0, mode=IN_RANGE)
         overflow = jnp.take(jnp.asarray(self.overflow), cells, axis=0, mode=IN_RANGE)
         return cells, candidates, overflow, inside
+
+
+_OFFSETS_BLOCK = 1 << 16  # (cell offset, ball) pairs a block of _cells_within holds at once: ~3 MB of temporaries
+
+
+def _cells_within(centers, radii, reach, lo, cell_size, shape, cell_of, span):
+    """Every (cell, ball, distance) with the ball's (x, y) within ``reach`` + its radius of the cell's rectangle.
+
+    The cells are those at most ``span`` cells from the ball's own in each direction; the pairs come out
+    offset-major (the offsets ``(di, dj)`` in row order), ball-minor, whatever the blocks (the sort that
+    builds the table is stable, so this order decides its ties).
+    """
+    offsets = np.stack(np.meshgrid(np.arange(-span, span + 1), np.arange(-span, span + 1), indexing="ij"), -1)
+    offsets = offsets.reshape(-1, 2)
+    per_block = max(1, _OFFSETS_BLOCK // centers.shape[0])
+    cells, balls, dists = [], [], []
+    for first in range(0, offsets.shape[0], per_block):
+        target = cell_of[None] - offsets[first : first + per_block, None]  # (offsets, balls, 2)
+        valid = np.all((target >= 0) & (target < shape), axis=-1)
+        off, ball = np.nonzero(valid)
+        target = target[off, ball]
+        rect_lo = lo + target * cell_size
+        xy = centers[ball, :2]
+        dist = np.linalg.norm(xy - np.clip(xy, rect_lo, rect_lo + cell_size), axis=1)
+        ok = dist <= reach + radii[ball]
+        cells.append(target[ok, 0] * shape[1] + target[ok, 1])
+        balls.append(ball[ok])
+        dists.append(dist[ok])
+    return np.concatenate(cells), np.concatenate(balls), np.concatenate(dists)

@@ -196,14 +196,16 @@ def test_the_fuzzed_examples_are_the_shipped_ones():
     assert set(SHIPPED) == set(SCENARIO_FILES)  # a new example gets its own share of the cases below
 
 
-@settings(max_examples=880, deadline=5000, derandomize=True)
+# deadlines far above a case's cost (0.06 s here, ~3 s for the 3-D ones below): they catch a hang or a giant
+# world, not a loaded machine (deadlines of 5 and 10 s failed on the 2-core VM at load 15)
+@settings(max_examples=880, deadline=30_000, derandomize=True)
 @given(case=mutations("corridor_train.toml"))
 def test_check_of_a_mutated_corridor_loads_or_names_the_key(folder, case):
     _check(folder, "corridor_train.toml", case)
 
 
 @pytest.mark.parametrize("name", ["hills_rover6.toml", "mesh_site.toml"])
-@settings(max_examples=120, deadline=10000, derandomize=True)
+@settings(max_examples=120, deadline=60_000, derandomize=True)
 @given(data=st.data())
 def test_check_of_a_mutated_3d_example_loads_or_names_the_key(folder, name, data):
     _check(folder, name, data.draw(mutations(name), label="case"))
