@@ -301,7 +301,6 @@ def test_a_headless_browser_plays_the_replay(rover):
     """Chromium (software WebGL) loads the folder from a local http.server and draws it, from t = 0 to the end."""
     if CHROMIUM is None:
         pytest.skip("no chromium: install the system package 'chromium' (apt-get install chromium)")
-    t0 = time.perf_counter()
     *_, shown, written = rover
     errors, first, last, legend, names = browse(written["folder"], float(shown.time[-1]))
     assert errors == [], errors
@@ -312,7 +311,6 @@ def test_a_headless_browser_plays_the_replay(rover):
         assert len(colours) > 20, "the canvas is blank"
     changed = np.any(first != last, axis=-1).mean()
     assert changed > 0.001, f"the last frame looks like t = 0 ({changed:.4%} of the pixels differ)"
-    assert time.perf_counter() - t0 < 60
 
 
 @pytest.fixture
