@@ -325,8 +325,9 @@ def cmd_live(args):
         f"{loop.n_done} of {loop.n_samples} samples; deadline misses {stats['deadline_misses']} "
         f"({100 * stats['deadline_miss_fraction']:.2f} %: {stats['deadline_misses_by_loop']} by the loop, "
         f"{stats['deadline_misses_by_device']} by the device, "
-        f"{stats['deadline_misses_by_scheduling']} by scheduling"
-        + ("" if stats["steal_ms"] is None else f", {stats['steal_ms']:.0f} ms stolen by the hypervisor")
+        f"{stats['deadline_misses_by_scheduling']} by scheduling, {stats['deadline_misses_by_world']} by the world, "
+        f"{stats['deadline_misses_stolen']} while the hypervisor stole the machine"
+        + ("" if stats["steal_ms"] is None else f" ({stats['steal_ms']:.0f} ms stolen in all)")
         + f"), stale readings {stats['stale_readings']}, "
         f"lost {stats['lost_datagrams']}, reordered {stats['reordered_datagrams']}; jitter p99 "
         f"{stats['loop_jitter_p99_us']:.0f} us, step p99 {stats['step_p99_us']:.0f} us"
