@@ -196,12 +196,13 @@ def suite_main(argv):
 
     parser = argparse.ArgumentParser(prog="bench_tune.py suite", description=tune_suite.__doc__)
     parser.add_argument("--starts", type=int, default=24, help="failing starts, split over the scenarios")
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", default="3", help="a count, or the seeds themselves (comma-separated)")
     parser.add_argument("--budget", type=int, default=128, help="rollouts per run")
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--scenarios", default="corridor_train,corridor_sbend,hills_rover6")
     parser.add_argument("--first-start", type=int, default=0, help="skip the starts before this index")
     parser.add_argument("--out", type=Path, help="append every run line to this file")
+    parser.add_argument("--spread", help="m, a sweep: every case at each of these spreads (comma-separated)")
     parser.add_argument("--summarize", type=Path, help="print the summary of a file of run lines and stop")
     args = parser.parse_args(argv)
     if args.summarize is not None:
@@ -221,7 +222,11 @@ def suite_main(argv):
         tune_suite.enable_fresh_cache()
         scenarios = tune_suite.suite_scenarios(ROOT)
         methods = args.methods.split(",")
-        tune_suite.run_suite(scenarios, names, args.starts, args.seeds, args.budget, methods, emit, args.first_start)
+        spreads = (None,) if args.spread is None else tuple(float(v) for v in args.spread.split(","))
+        seeds = int(args.seeds) if "," not in args.seeds else [int(v) for v in args.seeds.split(",")]
+        tune_suite.run_suite(
+            scenarios, names, args.starts, seeds, args.budget, methods, emit, args.first_start, spreads
+        )
     for line in tune_suite.summarize(lines):
         print(json.dumps(line), flush=True)
 

@@ -20,6 +20,7 @@ process whose persistent cache started empty) and warm (its later runs).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tempfile
 import time
@@ -27,11 +28,12 @@ import time
 import numpy as np
 
 FAIL_SPREAD = 1.0  # m, around the subgoals
-SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "smooth": 2, "horizon": 4, "gcem": 8}
+SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "smooth": 2, "horizon": 4, "gcem": 8, "anneal": 4}
 """Each method's own size (adam's starts, the populations): the best of the single-start benchmark
 (adam 4 passes both corridors, CEM is best at 8); ``smooth`` runs 2 starts of 4 jittered samples."""
 LEARNING_RATE = 0.3  # m, as in the single-start benchmark
-SPREAD = 0.05  # m, of the starts and the sampling methods
+SPREADS = dict.fromkeys(SIZES, 0.05)
+"""m: adam's start jitter (and ``smooth``'s smoothing width); the initial spread of the sampling methods."""
 
 
 def suite_scenarios(root):
@@ -67,11 +69,15 @@ def failing_starts(name, scn, count, seed=0):
     raise RuntimeError(f"{name}: fewer than {count} failing placements in {32 * count} draws")
 
 
-def run_case(scn, method, initial, seed, budget):
-    """One tuning run from ``initial`` stopped at the first stable success or at ``budget`` rollouts."""
+def run_case(scn, method, initial, seed, budget, spread=None):
+    """One tuning run from ``initial`` stopped at the first stable success or at ``budget`` rollouts.
+
+    ``spread``: m, the method's spread (default :data:`SPREADS`).
+    """
     from planning import tune as tune_lib
 
-    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=SPREAD, learning_rate=LEARNING_RATE))
+    spread = SPREADS[method] if spread is None else float(spread)
+    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=spread, learning_rate=LEARNING_RATE))
     t0 = time.perf_counter()
     res = tune_lib.tune(
         scn,
@@ -94,33 +100,37 @@ def run_case(scn, method, initial, seed, budget):
         "wall_s": round(time.perf_counter() - t0, 2),
         "compile_s": round(res.compile_s, 2),
         "rejected": res.rejected,
+        "spread": spread,
+        "check_rollouts": res.check_rollouts,
     }
 
 
-def run_suite(scenarios, names, n_starts, seeds, budget, methods, emit, first_start=0):
+def run_suite(scenarios, names, n_starts, seeds, budget, methods, emit, first_start=0, spreads=(None,)):
     """Every (scenario, start, method, seed), one ``emit(line)`` each; starts split evenly over ``names``.
 
     ``scenarios``: ``{name: Scenario}`` (:func:`suite_scenarios`). A run's ``cache`` is ``cold`` for a
     method's first run on a scenario, ``warm`` after (see :func:`enable_fresh_cache`). ``first_start``: skip
-    the starts before it (to split a suite over processes; the starts drawn are the same).
+    the starts before it (to split a suite over processes; the starts drawn are the same). ``seeds``: a count
+    (seeds ``0 .. seeds - 1``) or the seeds themselves (to add seeds to a suite). ``spreads``: run
+    every case at each of these spreads (``None``: the method's own, :data:`SPREADS`), a sweep.
     """
     per = [n_starts // len(names) + (i < n_starts % len(names)) for i in range(len(names))]
     starts = {name: failing_starts(name, scenarios[name], count) for name, count in zip(names, per) if count}
+    seeds = range(seeds) if isinstance(seeds, int) else tuple(seeds)
     seen = set()
     for k in range(first_start, max(per)):  # the scenarios in turn, so that a partial run holds all of them
         for name in starts:
             if k >= len(starts[name]):
                 continue
             initial = starts[name][k]
-            for method in methods:
-                for seed in range(seeds):
-                    line = run_case(scenarios[name], method, initial, seed, budget)
-                    line.update(
-                        case="run", scenario=name, start=k, initial=initial.tolist(), budget=budget, size=SIZES[method]
-                    )
-                    line["cache"] = "warm" if (name, method) in seen else "cold"
-                    seen.add((name, method))
-                    emit(line)
+            for method, spread, seed in itertools.product(methods, spreads, seeds):
+                line = run_case(scenarios[name], method, initial, seed, budget, spread)
+                line.update(
+                    case="run", scenario=name, start=k, initial=initial.tolist(), budget=budget, size=SIZES[method]
+                )
+                line["cache"] = "warm" if (name, method) in seen else "cold"
+                seen.add((name, method))
+                emit(line)
 
 
 def enable_fresh_cache():
@@ -149,11 +159,11 @@ def _median(values):
 
 
 def summarize(lines):
-    """One ``{"case": "suite", ...}`` line per method from the run lines."""
+    """One ``{"case": "suite", ...}`` line per method (and spread, where a sweep ran several) from the run lines."""
     runs = [line for line in lines if line.get("case") == "run"]
     out = []
-    for method in dict.fromkeys(line["method"] for line in runs):
-        mine = [r for r in runs if r["method"] == method]
+    for method, spread in dict.fromkeys((line["method"], line.get("spread")) for line in runs):
+        mine = [r for r in runs if r["method"] == method and r.get("spread") == spread]
         first = [math.inf if r["rollouts_first"] is None else r["rollouts_first"] for r in mine]
         steady = [math.inf if r["rollouts_stable"] is None else r["rollouts_stable"] for r in mine]
         med_first, iqr_first = _quartiles(first)
@@ -166,6 +176,7 @@ def summarize(lines):
                 "starts": len({(r["scenario"], r["start"]) for r in mine}),
                 "method": method,
                 "size": mine[0]["size"],
+                "spread": spread,
                 "runs": len(mine),
                 "budget": mine[0]["budget"],
                 "median_rollouts_first": med_first,

@@ -75,8 +75,9 @@ class TuneResult:
     rejected: int = 0
     first_success_rollouts: int | None = None
     first_success_wall_s: float | None = None
-    first_stable_rollouts: int | None = None  # the first iterate of which at least 90 % of the plans pass
+    first_stable_rollouts: int | None = None  # the first stable iterate (tune_methods.Tracker.is_stable)
     first_stable_wall_s: float | None = None
+    check_rollouts: int = 0  # exact rollouts of the stability checks, not in ``rollouts``
 
     def report(self) -> dict:
         return dataclasses.asdict(self)
@@ -227,35 +228,57 @@ class Objective:
         pl = jnp.asarray(np.asarray(placements, np.float64) - self.world.origin[:2], self.world.dtype)
         return parallel.shard_batch(pl, self.batch)
 
-    def value_and_grad(self, placements, window=None):
+    def parameters(self, width=None):
+        """The smooth world's :class:`~planning.world.WorldParams`; ``width`` (m, or ``None``: the scenario's)
+        in place of the soft target switching's width.
+
+        The width is data of the compiled program, not a constant: every width runs the same program (no
+        recompilation), so the smoothing can be annealed toward the exact switching (its limit ``width -> 0``,
+        :func:`~planning.targets.advance_progress`).
+        """
+        params = self.world.parameters()
+        if width is None:
+            return params
+        targets = {**params.targets, "switching_width": jnp.asarray(width, self.world.dtype)}
+        return dataclasses.replace(params, targets=targets)
+
+    def value_and_grad(self, placements, window=None, width=None):
         """``(losses (batch,), gradients (batch, n_subgoals, 2))`` as numpy arrays.
 
         ``window``: ``None`` or ``(end, active)``, the windowed loss of :meth:`losses` (one program for
-        every window: ``end`` and ``active`` are its arguments).
+        every window: ``end`` and ``active`` are its arguments). ``width``: the switching width
+        (:meth:`parameters`).
         """
         t0 = time.perf_counter()
+        params = self.parameters(width)
         if window is None:
-            (_, losses), grads = self._value_and_grad(self._inputs(placements), self.world.parameters())
+            (_, losses), grads = self._value_and_grad(self._inputs(placements), params)
         else:
             end, active = int(window[0]), np.asarray(window[1], bool)
-            args = (self._inputs(placements), self.world.parameters(), jnp.int32(end), jnp.asarray(active))
+            args = (self._inputs(placements), params, jnp.int32(end), jnp.asarray(active))
             (_, losses), grads = self._windowed_value_and_grad(*args)
         losses, grads = np.asarray(losses, np.float64), np.asarray(grads, np.float64)
         if not self.compile_s:
             self.compile_s = time.perf_counter() - t0
         return losses, grads
 
-    def value(self, placements, window=None):
-        """Losses ``(batch,)`` (forward only); ``window`` as in :meth:`value_and_grad`."""
+    def value(self, placements, window=None, width=None):
+        """Losses ``(batch,)`` (forward only); ``window`` and ``width`` as in :meth:`value_and_grad`."""
+        params = self.parameters(width)
         if window is None:
-            return np.asarray(self._value(self._inputs(placements), self.world.parameters()), np.float64)
+            return np.asarray(self._value(self._inputs(placements), params), np.float64)
         end, active = jnp.int32(int(window[0])), jnp.asarray(np.asarray(window[1], bool))
-        args = (self._inputs(placements), self.world.parameters(), end, active)
+        args = (self._inputs(placements), params, end, active)
         return np.asarray(self._windowed_total_value(*args), np.float64)
 
     def judge(self, placements):
-        """Exact-law metrics of every placement (a list of dicts)."""
+        """Exact-law metrics of up to ``judge_batch`` placements (a list of dicts)."""
         metrics, _ = self.exact.chunk(placements)
+        return metrics
+
+    def judge_all(self, placements):
+        """Exact-law metrics of any number of placements, in chunks of ``judge_batch`` (one program)."""
+        metrics, _ = self.exact.evaluate(placements)
         return metrics
 
 
@@ -293,7 +316,8 @@ def tune(
       min_success_probability: with an ensemble, the probability an iterate needs to count as a success.
       memory_budget: a :class:`~mass_net.memory.Budget`, bytes, or ``None``
         (half this machine's memory) for the worlds (their terrain and contact tables).
-      stop_on_stable: stop at the first stable iterate (at least 90 % of its plans pass).
+      stop_on_stable: stop at the first stable iterate (:meth:`~planning.tune_methods.Tracker.is_stable`:
+        its proposal passes under small placement jitter).
       max_rollouts: stop once this many rollouts are spent (checked after each iterate), or ``None``.
     """
     cfg = scenario.tune
@@ -313,10 +337,13 @@ def tune(
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     spread, lr, clip = cfg.spread, cfg.learning_rate, cfg.clip
     rejected = 0
-    if method in ("adam", "smooth", "horizon"):
+    if method in ("adam", "smooth", "horizon", "anneal"):
         first = methods.initial_spread(base, starts, spread, rng)
         if method == "adam":
             _, rejected = methods.adam(objective, tracker, first, iters, lr, clip)
+        elif method == "anneal":
+            width = scenario.targets.switching_width
+            _, rejected = methods.annealed_adam(objective, tracker, first, iters, lr, clip, width)
         elif method == "smooth":
             _, rejected = methods.smoothed_adam(objective, tracker, first, iters, lr, clip, spread, rng)
         else:
@@ -352,6 +379,7 @@ def tune(
         first_success_wall_s=None if first is None else first[1],
         first_stable_rollouts=None if steady is None else steady[0],
         first_stable_wall_s=None if steady is None else steady[1],
+        check_rollouts=tracker.check_rollouts,
     )
 
 

@@ -7,6 +7,15 @@ and counts the budget the same way for every method: one rollout is one plan
 simulated once, smooth or exact, in one sampled world; a gradient counts as
 one smooth rollout.
 
+A **stable success** is judged the same way for every method (:meth:`Tracker.is_stable`): the
+iterate's proposal (its passing plan that reaches the goal first) is judged again at
+``STABLE_SAMPLES - 1`` placements jittered by ``STABLE_JITTER`` (the same jitters for every iterate,
+method and run); the iterate is stable when at least 90 % of the proposal and its jittered copies pass
+(with an ensemble: when the proposal's success probability is at least 0.9). So adam's multi-start and
+CEM's population are judged alike: by one plan and its neighbourhood, not by how many of the method's
+own samples pass. The check's rollouts are the suite's measurement, booked apart (``check_rollouts``),
+not in the method's budget.
+
 Methods (the scenario format's ``[tune] method``):
 
 * ``adam``: multi-start gradient descent, per-start gradient clipping; an
@@ -24,7 +33,16 @@ Methods (the scenario format's ``[tune] method``):
 * ``horizon``: adam on a growing horizon (:meth:`~planning.tune.Objective.value_and_grad`
   with a window): the first iterates see the first ``1 / n_subgoals`` of the
   duration and tune only the targets active in it, the horizon then grows to
-  the whole duration over the first half of the iterations;
+  the whole duration over the first half of the iterations (of those the budget
+  allows, :meth:`Tracker.planned_iters`);
+* ``anneal``: adam whose soft target switching is annealed toward the exact
+  switching: its width (:meth:`~planning.tune.Objective.parameters`, data of the
+  one compiled program) falls geometrically from ``ANNEAL_START`` times the
+  scenario's to ``ANNEAL_END`` m over the iterations the budget allows (the
+  iterates are judged with the exact laws, as every method's). The contact
+  laws' widths (1 mm in the ground and obstacle laws, 0.1 mm in the soil) stay
+  constants of the program: they are three orders of magnitude below the
+  loss's 20 cm roughness and are not annealed;
 * ``gcem``: CEM whose elites take one normalised gradient step (of
   ``learning_rate``) before the Gaussian is refit to them.
 """
@@ -38,9 +56,14 @@ import numpy as np
 import optax
 
 __all__ = [
+    "ANNEAL_END",
+    "ANNEAL_START",
     "SMOOTH_SAMPLES",
+    "STABLE_JITTER",
+    "STABLE_SAMPLES",
     "Tracker",
     "adam",
+    "annealed_adam",
     "cem",
     "clip_rows",
     "gradient_cem",
@@ -56,10 +79,19 @@ MAX_GRAD_NORM = 1e6
 SMOOTH_SAMPLES = 4
 """Jittered placements per start of ``smooth`` (each a smooth rollout of the budget)."""
 STABLE_FRACTION = 0.9
+ANNEAL_START = 5.0
+"""``anneal``'s first switching width, times the scenario's (``[targets] switching_width``, 0.1 m by default)."""
+ANNEAL_END = 0.01
+"""m, ``anneal``'s last switching width (a tenth of the default: nearly the exact unit step)."""
+STABLE_SAMPLES = 10
+"""The proposal and 9 jittered copies: 9 of the 10 must pass (one failure allowed)."""
+STABLE_JITTER = 0.05
+"""m: the placement error a stable plan tolerates (a hand's placement, the single-start spread)."""
+STABLE_SEED = 0
 
 
 def stable(ok) -> bool:
-    """A stable success: at least 90 % of an iterate's judged plans pass (``ok``: their verdicts)."""
+    """At least 90 % of the verdicts ``ok`` pass (the rule of a stable success)."""
     ok = np.asarray(ok, bool)
     return ok.size > 0 and float(ok.mean()) >= STABLE_FRACTION
 
@@ -103,6 +135,9 @@ class Tracker:
         self.history = []
         self.first_success = None
         self.first_stable = None
+        self.check_rollouts = 0
+        self._jitters = None
+        self._checked = (None, False)  # (the metrics last checked, their verdict)
         self.t0 = time.perf_counter()
         self.progress = progress
 
@@ -111,12 +146,38 @@ class Tracker:
         self.rollouts += len(placements) * self.objective.n_worlds
         return self.objective.judge(placements)
 
+    def planned_iters(self, iters, per_iter) -> int:
+        """The iterations a run will make: ``iters``, or fewer where the budget ends it first (``per_iter``
+        rollouts an iterate, in the nominal world), so that a schedule over the run fits the budget."""
+        if self.max_rollouts is None:
+            return int(iters)
+        return max(1, min(int(iters), -(-int(self.max_rollouts) // (int(per_iter) * self.objective.n_worlds))))
+
+    def is_stable(self, metrics) -> bool:
+        """Whether the iterate judged ``metrics`` is a stable success (see the module's docstring)."""
+        if self._checked[0] is metrics:
+            return self._checked[1]
+        passing = [m for m in metrics if m["success"]]
+        verdict = False
+        if passing and self.objective.n_worlds > 1:
+            verdict = max(m["success_probability"] for m in passing) >= STABLE_FRACTION
+        elif passing:
+            proposal = np.asarray(min(passing, key=lambda m: m["time_to_goal"])["placement"], np.float64)
+            if self._jitters is None:
+                rng = np.random.default_rng(STABLE_SEED)
+                self._jitters = STABLE_JITTER * rng.standard_normal((STABLE_SAMPLES - 1, *proposal.shape))
+            checks = self.objective.judge_all(proposal[None] + self._jitters)
+            self.check_rollouts += len(checks)
+            verdict = stable([True, *(m["success"] for m in checks)])
+        self._checked = (metrics, verdict)
+        return verdict
+
     def stops_at(self, metrics) -> bool:
         """Whether the run ends at an iterate judged ``metrics`` (so its gradient need not be paid)."""
         ok = [m["success"] for m in metrics]
         if self.stop_on_success and any(ok):
             return True
-        if self.stop_on_stable and stable(ok):
+        if self.stop_on_stable and self.is_stable(metrics):
             return True
         return self.max_rollouts is not None and self.rollouts >= self.max_rollouts
 
@@ -135,7 +196,7 @@ class Tracker:
         now = (self.rollouts, time.perf_counter() - self.t0)
         if ok.any() and self.first_success is None:
             self.first_success = now
-        if stable(ok) and self.first_stable is None:
+        if self.first_stable is None and self.is_stable(metrics):
             self.first_stable = now
         self.done = self.stops_at(metrics)
         entry = {
@@ -236,7 +297,7 @@ def smoothed_adam(objective, tracker, placements, iters, lr, clip, sigma, rng, s
 def horizon_adam(objective, tracker, placements, iters, lr, clip):
     """Adam on a growing horizon: from ``1 / n_subgoals`` of the duration to all of it over half the iterations."""
     n_samples, n_targets = objective.n_samples, placements.shape[1]
-    grow = max(1, iters // 2)
+    grow = max(1, tracker.planned_iters(iters, 2 * len(placements)) // 2)
 
     def windowed(p, k):
         fraction = min(1.0, (1.0 + k * (n_targets - 1) / grow) / n_targets)
@@ -246,6 +307,19 @@ def horizon_adam(objective, tracker, placements, iters, lr, clip):
         return losses, grads, len(p)
 
     return _gradient_descent(tracker, placements, iters, lr, clip, windowed)
+
+
+def annealed_adam(objective, tracker, placements, iters, lr, clip, width):
+    """Adam with the switching width annealed from ``ANNEAL_START * width`` to ``ANNEAL_END`` (geometric)."""
+    n = tracker.planned_iters(iters, 2 * len(placements))
+    first, last = ANNEAL_START * float(width), ANNEAL_END
+
+    def annealed(p, k):
+        w = first * (last / first) ** (min(k, n - 1) / max(n - 1, 1))
+        losses, grads = objective.value_and_grad(p, width=w)
+        return losses, grads, len(p)
+
+    return _gradient_descent(tracker, placements, iters, lr, clip, annealed)
 
 
 def random_search(objective, tracker, base, starts, iters, spread, rng):

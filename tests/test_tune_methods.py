@@ -13,6 +13,7 @@ import numpy as np
 from planning import scenario
 from planning.tune import Objective
 from planning.tune_methods import smoothed_value_and_grad
+from tests.helpers import counting_compiles
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -87,6 +88,49 @@ def test_windowed_objective_gives_no_gradient_to_a_target_outside_its_window_and
         assert fd["cosine"] > 1 - 1e-8 and fd["rel_error"] < 1e-4, fd
         (jitter,) = row["jitter"]
         assert jitter["finite"] == 2 and jitter["snr"] > 0
+
+    # the switching width is data: annealing it runs the one program (``anneal``); at 0.6 s the train is
+    # within a few switching widths of no subgoal's tolerance, so the loss moves with the width only slightly
+    base, _ = obj.value_and_grad(p)
+    with counting_compiles() as compiles:
+        wide, _ = obj.value_and_grad(p, width=0.5)
+        sharp, _ = obj.value_and_grad(p, width=0.01)
+    assert compiles["n"] == 0
+    assert np.all(np.isfinite(wide)) and np.all(np.isfinite(sharp)) and not np.array_equal(wide, sharp)
+    np.testing.assert_array_equal(obj.value_and_grad(p, width=scn.targets.switching_width)[0], base)
+
+
+def progress_at(law, params, q, x, y):
+    """The soft switching's progress with the law's numbers as data (a program of its own name)."""
+    from planning.targets import advance_progress
+
+    return advance_progress(law.bind(params), q, (x, y))
+
+
+def test_switching_width_is_data_and_its_limit_is_the_exact_switching(x64):
+    from planning.targets import TargetLaw, advance_progress
+
+    gains = dict(stiffness=40.0, max_force=120.0, damping=20.0)
+    soft = TargetLaw([[0.0, 0.0], [3.0, 0.0]], [0.5, 0.4], smooth=True, **gains)
+    exact = TargetLaw(soft.subgoals, soft.tolerances, **gains)
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(-1.0, 4.0, 200), rng.uniform(-1.0, 1.0, 200)
+    margins = np.stack([t - np.hypot(x - gx, y - gy) for (gx, gy), t in zip(soft.subgoals, soft.tolerances)])
+    keep = np.all(np.abs(margins) >= 0.05, axis=0)  # points at least 5 cm from either tolerance circle
+    x, y = x[keep], y[keep]
+    q = rng.uniform(0.0, 1.0, (2, x.size))
+    program = jax.jit(progress_at, static_argnums=0)
+    params = {k: jnp.asarray(v) for k, v in soft.parameters().items()}
+    out = {}
+    with counting_compiles("progress_at") as compiles:
+        for width in (0.5, 0.1, 1e-3):
+            out[width] = np.asarray(program(soft, {**params, "switching_width": jnp.asarray(width)}, q, x, y))
+    assert compiles["n"] == 1  # one program for every width
+    ref = np.asarray(advance_progress(exact, jnp.asarray(q), (jnp.asarray(x), jnp.asarray(y))))
+    # sigmoid(m / w) differs from the unit step by at most exp(-|m| / w) <= exp(-50) ~ 2e-22 at |m| >= 5 cm and
+    # w = 1 mm, and max / products pass that on unamplified: below float64's spacing at 1 (2.2e-16)
+    np.testing.assert_allclose(out[1e-3], ref, rtol=0, atol=1e-15)
+    assert np.max(np.abs(out[0.5] - ref)) > 0.05  # a wide switch is far from the exact one
 
 
 def test_seeded_mini_suite_reproduces_its_rollout_counts():
