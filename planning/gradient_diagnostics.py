@@ -19,7 +19,10 @@ smoothing of the loss:
 
 The horizon is a window of the rollout's first samples
 (:meth:`planning.tune.Objective.value_and_grad`), every target active: one
-compiled program serves every horizon.
+compiled program serves every horizon shorter than the rollout; the whole
+horizon is the objective's own loss, the programs tuning runs. The rows are
+sent through the objective's batch in chunks, so the objective a tuning run
+uses serves the diagnostics too (nothing more is compiled at the whole horizon).
 """
 
 from __future__ import annotations
@@ -55,8 +58,8 @@ def gradient_diagnostics(
       sigmas: widths ``s`` (m) of the jittered placements.
       n_jitter: jittered placements per width.
       seed: of the jitters.
-      objective: an :class:`~planning.tune.Objective` of ``scenario`` whose batch holds ``2 * 2 n_subgoals *
-        len(fd_steps)`` and ``n_jitter + 1`` placements (default: one is built).
+      objective: an :class:`~planning.tune.Objective` of ``scenario`` (any batch: the rows go through it in
+        chunks), such as a tuning run's; default: one is built whose batch holds every row of a call.
 
     Returns:
       ``{"horizons": [{"horizon", "horizon_s", "loss", "grad", "fd": [{"step", "fd", "cosine",
@@ -70,15 +73,19 @@ def gradient_diagnostics(
     n_fd = 2 * dims * len(fd_steps)
     batch = max(n_fd, n_jitter + 1)
     obj = objective if objective is not None else Objective(scenario, batch)
-    if obj.batch < batch:
-        raise ValueError(f"the objective's batch {obj.batch} holds fewer than {batch} placements")
     rng = np.random.default_rng(seed)
     xi = rng.standard_normal((n_jitter, *base.shape))
 
-    def padded(rows):
-        out = np.broadcast_to(base, (obj.batch, *base.shape)).copy()
-        out[: len(rows)] = rows
-        return out
+    def chunked(call, rows, window):
+        """``call`` on ``rows`` in chunks of the objective's batch (the last padded with the placement)."""
+        parts = []
+        for lo in range(0, len(rows), obj.batch):
+            chunk = np.broadcast_to(base, (obj.batch, *base.shape)).copy()
+            chunk[: len(rows) - lo] = rows[lo : lo + obj.batch]
+            parts.append(call(chunk, window=window))
+        if isinstance(parts[0], tuple):
+            return tuple(np.concatenate(p)[: len(rows)] for p in zip(*parts))
+        return np.concatenate(parts)[: len(rows)]
 
     eye = np.eye(dims).reshape(dims, *base.shape)
     fd_rows = np.concatenate([np.concatenate([base + h * eye, base - h * eye]) for h in fd_steps])
@@ -86,13 +93,15 @@ def gradient_diagnostics(
     duration = scenario.sim.duration
     out = []
     for fraction in horizons:
-        window = (max(1, int(round(fraction * obj.n_samples))), active)
-        values = obj.value(padded(fd_rows), window=window)[:n_fd].reshape(len(fd_steps), 2, dims)
+        end = max(1, int(round(fraction * obj.n_samples)))
+        window = None if end >= obj.n_samples else (end, active)  # the whole horizon: the tuning programs
+        values = chunked(obj.value, fd_rows, window).reshape(len(fd_steps), 2, dims)
         # the gradient at the placement itself rides in the first width's batch (row 0, the jitters after it)
         g, loss = None, None
         jitter = []
         for sigma in sigmas or (0.0,):
-            losses, grads = obj.value_and_grad(padded(np.concatenate([base[None], base[None] + sigma * xi])), window)
+            rows = np.concatenate([base[None], base[None] + sigma * xi])
+            losses, grads = chunked(obj.value_and_grad, rows if sigmas else base[None], window)
             if g is None:
                 g, loss = grads[0].ravel(), float(losses[0])
             if not sigmas:

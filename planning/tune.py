@@ -298,6 +298,7 @@ def tune(
     memory_budget=None,
     stop_on_stable=False,
     max_rollouts=None,
+    objective=None,
 ) -> TuneResult:
     """Tune the target placements of ``scenario``.
 
@@ -319,6 +320,10 @@ def tune(
       stop_on_stable: stop at the first stable iterate (:meth:`~planning.tune_methods.Tracker.is_stable`:
         its proposal passes under small placement jitter).
       max_rollouts: stop once this many rollouts are spent (checked after each iterate), or ``None``.
+      objective: an :class:`Objective` of ``scenario`` to use (and its compiled programs: several runs, or
+        :func:`~planning.gradient_diagnostics.gradient_diagnostics` beside them, then compile once), or
+        ``None`` (one is built). Its batch must be ``starts`` (``smooth``: ``starts * SMOOTH_SAMPLES``), its
+        judge's ``starts``; ``ensemble``, ``min_success_probability`` and ``memory_budget`` are then its own.
     """
     cfg = scenario.tune
     method = method or cfg.method
@@ -332,7 +337,13 @@ def tune(
     rng = np.random.default_rng(seed)
     robust = dict(ensemble=ensemble, ensemble_seed=ensemble_seed, min_success_probability=min_success_probability)
     samples = methods.SMOOTH_SAMPLES if method == "smooth" else 1
-    objective = Objective(scenario, starts * samples, judge_batch=starts, memory_budget=memory_budget, **robust)
+    if objective is None:
+        objective = Objective(scenario, starts * samples, judge_batch=starts, memory_budget=memory_budget, **robust)
+    elif objective.batch != starts * samples or objective.exact.batch_size != starts * objective.n_worlds:
+        raise ValueError(
+            f"the objective's batch {objective.batch} (judge {objective.exact.batch_size // objective.n_worlds}) "
+            f"does not fit {method} at {starts} starts (batch {starts * samples}, judge {starts})"
+        )
     tracker = methods.Tracker(objective, progress, stop_on_success, stop_on_stable, max_rollouts)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     spread, lr, clip = cfg.spread, cfg.learning_rate, cfg.clip

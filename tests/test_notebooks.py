@@ -212,8 +212,12 @@ def test_target_tuning_notebook_compares_methods_from_a_failing_start(tmp_path):
         assert m["rollouts"] == per_start * m["starts"] * m["iterations"]
     # the tuned plan drawn is the one the exact laws judged again
     assert r["tuned_success"] == r["best_success"]
-    # the suite's committed runs are drawn per method, and the diagnostics are finite
+    # the start solved step by step is a run of the notebook's; the suite's committed runs are summarized
+    # and drawn per method, and the diagnostics (on the runs' objective) are finite
+    assert r["shown"] in methods and r["shown_iterates"] == methods[r["shown"]]["iterations"]
     assert r["suite_runs"] > 0 and {"adam", "cem"} <= set(r["suite_methods"])
+    assert sum(line["runs"] for line in r["suite_summary"]) == r["suite_runs"]
+    assert all(0.0 <= line["solved_fraction"] <= 1.0 for line in r["suite_summary"])
     for row in r["diagnostics"]:
         assert all(np.isfinite(c) and -1.0 <= c <= 1.0 for c in row["cosines"]), row
         assert all(s is not None and np.isfinite(s) for s in row["snr"]), row
