@@ -4,9 +4,45 @@ Starts are drawn reproducibly from the failing region of each scenario:
 placements sampled around the subgoals (``FAIL_SPREAD`` m, a seeded
 generator per scenario), judged with the exact laws in one batch, the first
 failing ones kept. Every method then runs from every start with every seed
-at its own size (:data:`SIZES`) under the same budget of rollouts (counted as
-:mod:`planning.tune_methods` counts them), stopping at its first stable
-success (an iterate of which at least 90 % of the judged plans pass).
+at its own size (:data:`SIZES`) and spread (:data:`SPREADS`) under the same
+budget of rollouts (counted as :mod:`planning.tune_methods` counts them),
+stopping at its first stable success.
+
+A **stable success** is judged alike for every method
+(:meth:`planning.tune_methods.Tracker.is_stable`): the iterate's proposal,
+its passing plan that reaches the goal first, is judged again at 9 placements
+jittered by 5 cm (the same jitters for every run), and at least 9 of the 10
+must pass. Before, the criterion was "90 % of the iterate's own plans pass",
+which asked all 4 of adam's starts or all 8 of CEM's samples to pass: a
+different demand for each method, and one that a sampler with a useful spread
+can never meet. The check's rollouts are booked apart (``check_rollouts``),
+not in the budget: they measure the result, the same for every method.
+
+**Spreads.** The starts sit up to a metre off the subgoals (``FAIL_SPREAD``),
+so a sampler's initial spread must reach that far: at the single-start
+benchmark's 5 cm, CEM and gcem solved none of the pilot's 8 starts. Adam's
+start jitter stays 5 cm (its starts are the jittered copies of one start; the
+gradient moves them). The sweep (``bench_tune.py suite --starts 3 --seeds 1
+--budget 64 --methods cem,gcem,random --spread 0.25,0.5,1.0``: one start per
+scenario, seed 0; rollouts to the first stable success, ``-`` none within 64)
+chose each sampler's spread:
+
+    ==========  ==========================  ========  ========
+    spread (m)  cem: corridor, S-bend, hills  gcem: c.  random: c.
+    ==========  ==========================  ========  ========
+    0.25        -, -, (not run)             -         -
+    0.5         -, -, -                     -         -
+    1.0         16, -, -                    16        16
+    ==========  ==========================  ========  ========
+
+At 1.0 m the first iterate's 8 samples already hold a passing, stable plan
+for the corridor's start (the same samples for the three methods: one seed);
+at 0.25 and 0.5 m no sampler got there within 64 rollouts, nor did CEM at
+0.5 m from the S-bend's and the hills' starts (1.0 m did no better there). So
+every sampler runs at 1.0 m, the starts' own distance from the subgoals
+(the sweep's lines: ``benchmarks/results/tune_suite_spread_sweep.jsonl``; the
+1.0 m runs of CEM off the corridor are the suite's own). The sweep was
+cut to these runs by the machine's time (2 cores shared, load 13-17).
 
 One line per run; :func:`summarize` turns them into one line per method:
 median and interquartile range of the rollouts to the first success and to
@@ -32,7 +68,7 @@ SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "smooth": 2, "horizon": 
 """Each method's own size (adam's starts, the populations): the best of the single-start benchmark
 (adam 4 passes both corridors, CEM is best at 8); ``smooth`` runs 2 starts of 4 jittered samples."""
 LEARNING_RATE = 0.3  # m, as in the single-start benchmark
-SPREADS = dict.fromkeys(SIZES, 0.05)
+SPREADS = {**dict.fromkeys(SIZES, 0.05), "cem": 1.0, "gcem": 1.0, "random": 1.0, "hybrid": 1.0}
 """m: adam's start jitter (and ``smooth``'s smoothing width); the initial spread of the sampling methods."""
 
 
