@@ -4,9 +4,45 @@ Starts are drawn reproducibly from the failing region of each scenario:
 placements sampled around the subgoals (``FAIL_SPREAD`` m, a seeded
 generator per scenario), judged with the exact laws in one batch, the first
 failing ones kept. Every method then runs from every start with every seed
-at its own size (:data:`SIZES`) under the same budget of rollouts (counted as
-:mod:`planning.tune_methods` counts them), stopping at its first stable
-success (an iterate of which at least 90 % of the judged plans pass).
+at its own size (:data:`SIZES`) and spread (:data:`SPREADS`) under the same
+budget of rollouts (counted as :mod:`planning.tune_methods` counts them),
+stopping at its first stable success.
+
+A **stable success** is judged alike for every method
+(:meth:`planning.tune_methods.Tracker.is_stable`): the iterate's proposal,
+its passing plan that reaches the goal first, is judged again at 9 placements
+jittered by 5 cm (the same jitters for every run), and at least 9 of the 10
+must pass. Before, the criterion was "90 % of the iterate's own plans pass",
+which asked all 4 of adam's starts or all 8 of CEM's samples to pass: a
+different demand for each method, and one that a sampler with a useful spread
+can never meet. The check's rollouts are booked apart (``check_rollouts``),
+not in the budget: they measure the result, the same for every method.
+
+**Spreads.** The starts sit up to a metre off the subgoals (``FAIL_SPREAD``),
+so a sampler's initial spread must reach that far: at the single-start
+benchmark's 5 cm, CEM and gcem solved none of the pilot's 8 starts. Adam's
+start jitter stays 5 cm (its starts are the jittered copies of one start; the
+gradient moves them). The sweep (``bench_tune.py suite --starts 3 --seeds 1
+--budget 64 --methods cem,gcem,random --spread 0.25,0.5,1.0``: one start per
+scenario, seed 0; rollouts to the first stable success, ``-`` none within 64)
+chose each sampler's spread:
+
+    ==========  ==========================  ========  ========
+    spread (m)  cem: corridor, S-bend, hills  gcem: c.  random: c.
+    ==========  ==========================  ========  ========
+    0.25        -, -, (not run)             -         -
+    0.5         -, -, -                     -         -
+    1.0         16, -, -                    16        16
+    ==========  ==========================  ========  ========
+
+At 1.0 m the first iterate's 8 samples already hold a passing, stable plan
+for the corridor's start (the same samples for the three methods: one seed);
+at 0.25 and 0.5 m no sampler got there within 64 rollouts, nor did CEM at
+0.5 m from the S-bend's and the hills' starts (1.0 m did no better there). So
+every sampler runs at 1.0 m, the starts' own distance from the subgoals
+(the sweep's lines: ``benchmarks/results/tune_suite_spread_sweep.jsonl``; the
+1.0 m runs of CEM off the corridor are the suite's own). The sweep was
+cut to these runs by the machine's time (2 cores shared, load 13-17).
 
 One line per run; :func:`summarize` turns them into one line per method:
 median and interquartile range of the rollouts to the first success and to
@@ -20,6 +56,7 @@ process whose persistent cache started empty) and warm (its later runs).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tempfile
 import time
@@ -27,11 +64,12 @@ import time
 import numpy as np
 
 FAIL_SPREAD = 1.0  # m, around the subgoals
-SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "smooth": 2, "horizon": 4, "gcem": 8}
+SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "smooth": 2, "horizon": 4, "gcem": 8, "anneal": 4}
 """Each method's own size (adam's starts, the populations): the best of the single-start benchmark
 (adam 4 passes both corridors, CEM is best at 8); ``smooth`` runs 2 starts of 4 jittered samples."""
 LEARNING_RATE = 0.3  # m, as in the single-start benchmark
-SPREAD = 0.05  # m, of the starts and the sampling methods
+SPREADS = {**dict.fromkeys(SIZES, 0.05), "cem": 1.0, "gcem": 1.0, "random": 1.0, "hybrid": 1.0}
+"""m: adam's start jitter (and ``smooth``'s smoothing width); the initial spread of the sampling methods."""
 
 
 def suite_scenarios(root):
@@ -67,11 +105,15 @@ def failing_starts(name, scn, count, seed=0):
     raise RuntimeError(f"{name}: fewer than {count} failing placements in {32 * count} draws")
 
 
-def run_case(scn, method, initial, seed, budget):
-    """One tuning run from ``initial`` stopped at the first stable success or at ``budget`` rollouts."""
+def run_case(scn, method, initial, seed, budget, spread=None):
+    """One tuning run from ``initial`` stopped at the first stable success or at ``budget`` rollouts.
+
+    ``spread``: m, the method's spread (default :data:`SPREADS`).
+    """
     from planning import tune as tune_lib
 
-    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=SPREAD, learning_rate=LEARNING_RATE))
+    spread = SPREADS[method] if spread is None else float(spread)
+    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=spread, learning_rate=LEARNING_RATE))
     t0 = time.perf_counter()
     res = tune_lib.tune(
         scn,
@@ -94,33 +136,37 @@ def run_case(scn, method, initial, seed, budget):
         "wall_s": round(time.perf_counter() - t0, 2),
         "compile_s": round(res.compile_s, 2),
         "rejected": res.rejected,
+        "spread": spread,
+        "check_rollouts": res.check_rollouts,
     }
 
 
-def run_suite(scenarios, names, n_starts, seeds, budget, methods, emit, first_start=0):
+def run_suite(scenarios, names, n_starts, seeds, budget, methods, emit, first_start=0, spreads=(None,)):
     """Every (scenario, start, method, seed), one ``emit(line)`` each; starts split evenly over ``names``.
 
     ``scenarios``: ``{name: Scenario}`` (:func:`suite_scenarios`). A run's ``cache`` is ``cold`` for a
     method's first run on a scenario, ``warm`` after (see :func:`enable_fresh_cache`). ``first_start``: skip
-    the starts before it (to split a suite over processes; the starts drawn are the same).
+    the starts before it (to split a suite over processes; the starts drawn are the same). ``seeds``: a count
+    (seeds ``0 .. seeds - 1``) or the seeds themselves (to add seeds to a suite). ``spreads``: run
+    every case at each of these spreads (``None``: the method's own, :data:`SPREADS`), a sweep.
     """
     per = [n_starts // len(names) + (i < n_starts % len(names)) for i in range(len(names))]
     starts = {name: failing_starts(name, scenarios[name], count) for name, count in zip(names, per) if count}
+    seeds = range(seeds) if isinstance(seeds, int) else tuple(seeds)
     seen = set()
     for k in range(first_start, max(per)):  # the scenarios in turn, so that a partial run holds all of them
         for name in starts:
             if k >= len(starts[name]):
                 continue
             initial = starts[name][k]
-            for method in methods:
-                for seed in range(seeds):
-                    line = run_case(scenarios[name], method, initial, seed, budget)
-                    line.update(
-                        case="run", scenario=name, start=k, initial=initial.tolist(), budget=budget, size=SIZES[method]
-                    )
-                    line["cache"] = "warm" if (name, method) in seen else "cold"
-                    seen.add((name, method))
-                    emit(line)
+            for method, spread, seed in itertools.product(methods, spreads, seeds):
+                line = run_case(scenarios[name], method, initial, seed, budget, spread)
+                line.update(
+                    case="run", scenario=name, start=k, initial=initial.tolist(), budget=budget, size=SIZES[method]
+                )
+                line["cache"] = "warm" if (name, method) in seen else "cold"
+                seen.add((name, method))
+                emit(line)
 
 
 def enable_fresh_cache():
@@ -149,11 +195,11 @@ def _median(values):
 
 
 def summarize(lines):
-    """One ``{"case": "suite", ...}`` line per method from the run lines."""
+    """One ``{"case": "suite", ...}`` line per method (and spread, where a sweep ran several) from the run lines."""
     runs = [line for line in lines if line.get("case") == "run"]
     out = []
-    for method in dict.fromkeys(line["method"] for line in runs):
-        mine = [r for r in runs if r["method"] == method]
+    for method, spread in dict.fromkeys((line["method"], line.get("spread")) for line in runs):
+        mine = [r for r in runs if r["method"] == method and r.get("spread") == spread]
         first = [math.inf if r["rollouts_first"] is None else r["rollouts_first"] for r in mine]
         steady = [math.inf if r["rollouts_stable"] is None else r["rollouts_stable"] for r in mine]
         med_first, iqr_first = _quartiles(first)
@@ -166,6 +212,7 @@ def summarize(lines):
                 "starts": len({(r["scenario"], r["start"]) for r in mine}),
                 "method": method,
                 "size": mine[0]["size"],
+                "spread": spread,
                 "runs": len(mine),
                 "budget": mine[0]["budget"],
                 "median_rollouts_first": med_first,
