@@ -17,14 +17,18 @@ from __future__ import annotations
 import copy
 from functools import partial
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
 from mass_net import integrate, laws, vectors
+from mass_net import native as native_lib
 from mass_net import network as network_lib
 from mass_net.contact_grid import FAR, IN_RANGE, ContactGrid
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW, FLAG_OFF_TERRAIN
+from mass_net.ranking import first_order, index_bits, largest, packed_order, unpack
+from mass_net.relief import Relief
 
 __all__ = ["NEAREST", "Relief", "TerrainContact", "largest", "terrain_contact", "wheel_law"]
 
@@ -33,114 +37,6 @@ __all__ = ["NEAREST", "Relief", "TerrainContact", "largest", "terrain_contact", 
 #: hills, 12 candidates a wheel, this CPU: 4 runs 2.5x faster than all 12 at batches 256 and 1024
 #: (0.88 M against 0.35 M rollout-steps/s) and 1.3x at batch 1; 6 is no faster than all 12.
 NEAREST = 4
-
-
-def largest(values, k):
-    """``(top, order)``: the ``k`` largest of ``values`` along the last axis, largest first, and their indices.
-
-    What ``lax.top_k`` gives (ties: the lower index first), by an insertion
-    network of ``where``s across the last axis, for the few candidates of a
-    contact ball. XLA CPU runs ``lax.top_k`` as one library call per row of
-    a few values: rover6 on hills at batch 1024, 12 candidates, ``k = 5``,
-    that took 22 % of the step (the profiler's per-thunk times); the network
-    is elementwise over the rows. XLA CPU fuses it into each consumer of its
-    slots: keep those few and cheap (a gather by ``order`` recomputed the
-    whole network for every gathered number). ``top``, ``order``: ``(..., k)``.
-    """
-    n = values.shape[-1]
-    if not 1 <= k <= n:
-        raise ValueError(f"k must be between 1 and the {n} values, got {k}")
-    top, order = [], []
-    for c in range(n):
-        value, index = values[..., c], jnp.full(values.shape[:-1], c, jnp.int32)
-        for j in range(len(top)):  # by value, then the lower index first (a value bumped down meets its equals)
-            passes = (value > top[j]) | ((value == top[j]) & (index < order[j]))
-            top[j], value = jnp.where(passes, value, top[j]), jnp.where(passes, top[j], value)
-            order[j], index = jnp.where(passes, index, order[j]), jnp.where(passes, order[j], index)
-        if len(top) < k:
-            top.append(value)
-            order.append(index)
-    return jnp.stack(top, axis=-1), jnp.stack(order, axis=-1)
-
-
-def _packed_order(overlap, k):
-    """The indices of the ``k`` deepest overlaps (last axis), deepest first, packed in one int32 (:func:`_unpack`).
-
-    One array, so that XLA CPU computes the ranking once: a stack of ``k``
-    slots was computed ``k`` times, once per slot (rover6 on hills: 16 % of the
-    step for the ranking, 4 % packed).
-    """
-    order = largest(overlap, k)[1]
-    bits = _index_bits(overlap.shape[-1])
-    packed = order[..., 0]
-    for j in range(1, k):
-        packed = packed | (order[..., j] << (bits * j))
-    return packed
-
-
-def _first_order(overlap, k):
-    """The first ``k`` indices, packed: where no contact ball is over the grid every candidate is the far padding."""
-    bits = _index_bits(overlap.shape[-1])
-    return jnp.full(overlap.shape[:-1], sum(j << (bits * j) for j in range(k)), jnp.int32)
-
-
-def _index_bits(n):
-    """Bits of one candidate's index among ``n``."""
-    return max(1, (n - 1).bit_length())
-
-
-def _unpack(packed, k, n):
-    """``(..., k)`` int32 indices of :func:`_packed_order` among ``n`` candidates."""
-    bits = _index_bits(n)
-    return jnp.stack([(packed >> (bits * j)) & ((1 << bits) - 1) for j in range(k)], axis=-1)
-
-
-class Relief:
-    """A height offset of the ground per rollout: bilinear in a grid of each rollout's sample.
-
-    Args:
-      heights: ``(n_samples, rows, cols)`` offsets (m), ``heights[k, i, j]`` at
-        ``(x0 + j spacing, y0 + i spacing)``; outside the grid the nearest edge value.
-      origin: ``(x0, y0)`` (m).
-      spacing: grid spacing (m).
-      sample: ``(*batch)`` int32, the sample (first axis of ``heights``) each rollout uses.
-
-    The offset is evaluated once per contact ball at its centre and shifts
-    every candidate under it: the relief is smooth on the scale of a wheel's
-    footprint (its correlation length is metres, a footprint centimetres),
-    so the ground under a wheel moves up or down; the vehicle feels the
-    relief's slopes through the different heights under its wheels.
-    """
-
-    def __init__(self, heights, origin, spacing, sample):
-        self.heights = heights
-        self.origin = (float(origin[0]), float(origin[1]))
-        self.spacing = float(spacing)
-        self.sample = sample
-
-    def at(self, x, y, xp=jnp):
-        """The offset (m) at ``(x, y)`` of shape ``(n, *batch)``, each rollout in its own sample's grid.
-
-        ``xp``: ``jax.numpy`` (traceable) or ``numpy`` (float64, outside a trace).
-        """
-        _, rows, cols = self.heights.shape
-        flat = xp.reshape(xp.asarray(self.heights), (-1,)).astype(x.dtype)
-        fj = xp.clip((x - self.origin[0]) / self.spacing, 0.0, cols - 1.0)
-        fi = xp.clip((y - self.origin[1]) / self.spacing, 0.0, rows - 1.0)
-        j0 = xp.minimum(xp.floor(fj), cols - 2.0)
-        i0 = xp.minimum(xp.floor(fi), rows - 2.0)
-        tj, ti = fj - j0, fi - i0
-        sample = xp.asarray(self.sample).astype(xp.int32)
-        base = sample * (rows * cols) + i0.astype(xp.int32) * cols + j0.astype(xp.int32)
-
-        def h(offset):
-            if xp is jnp:
-                return jnp.take(flat, base + offset, mode=IN_RANGE)
-            return flat[base + offset]
-
-        low = h(0) * (1.0 - tj) + h(1) * tj
-        high = h(cols) * (1.0 - tj) + h(cols + 1) * tj
-        return low * (1.0 - ti) + high * ti
 
 
 class TerrainContact:
@@ -179,6 +75,9 @@ class TerrainContact:
         (``extra["spin"]``), its longitudinal force is the slip law
         (:func:`~mass_net.laws.driven_rolling_terms`) and the motors follow the
         command set by :meth:`commanded` (none: no torque).
+      native: run the exact law of towed rolling wheels in float32 through the CPU kernel of
+        :mod:`mass_net.native` where it can (:meth:`runs_native`); the XLA path otherwise, with one
+        warning when the kernel cannot be built here.
 
     The coordinate tables (``table_bytes``) are refused before they are
     allocated when they do not fit in the grid's :attr:`ContactGrid.memory_budget`
@@ -204,6 +103,7 @@ class TerrainContact:
         load=0.0,
         nearest=None,
         drive=None,
+        native=False,
     ):
         self.grid = grid
         self.masses = np.asarray(masses, np.int32).ravel()
@@ -239,6 +139,9 @@ class TerrainContact:
             raise ValueError("driven wheels need the rolling law")
         self.drive = drive
         self.command = None
+        self.native = bool(native)
+        if self.native:  # built and registered now: a program loaded from the cache folder calls the kernel untraced
+            native_lib.available()
         # the candidates' coordinates and the cell floors, one row per cell (see _rows): 5 float64 columns, their
         # stacked copy, and the program's constant of them
         self.table_bytes = 5 * grid.capacity * (grid.n_cells + 1) * (8 + 8 + 8)
@@ -428,10 +331,10 @@ class TerrainContact:
             over = over | (touching > k)  # one more than k touches
             # The ranking in a branch of its own (see the law's below), so that it is computed once: XLA CPU
             # fused it into the gather, and recomputed it there for every gathered number.
-            if _index_bits(capacity) * k > 31:
+            if index_bits(capacity) * k > 31:
                 raise ValueError(f"nearest = {k} of {capacity} candidates: their indices do not fit in 31 bits")
-            packed = lax.cond(jnp.any(inside), partial(_packed_order, k=k), partial(_first_order, k=k), overlap)
-            order = _unpack(packed, k, capacity)
+            packed = lax.cond(jnp.any(inside), partial(packed_order, k=k), partial(first_order, k=k), overlap)
+            order = unpack(packed, k, capacity)
             block = jnp.take_along_axis(block, order[..., None, :], axis=-1, mode=IN_RANGE)
         flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
             jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
@@ -497,8 +400,73 @@ class TerrainContact:
 
     def totals(self, x, v):
         """Per contact ball: ``(force (dim, n_contacts, *batch), total normal force (n_contacts, *batch), flags)``."""
+        if self.runs_native(x):
+            return self._native_totals(x, v)
+        return self._xla_totals(x, v)
+
+    def _xla_totals(self, x, v):
         f, g, flags = self.pair_terms(x, v)
         return jnp.stack([-vectors.sum_slices(fk, -1) for fk in f]), vectors.sum_slices(g, -1), flags
+
+    def runs_native(self, x) -> bool:
+        """Whether :meth:`totals` runs the native kernel for kernel positions ``x``: built with ``native``, the
+        exact law of towed rolling wheels, float32, no relief and one ground law for every rollout."""
+        if not self.native:
+            return False
+        coefficients = (self.stiffness, self.friction, self.rolling_resistance)
+        if (
+            self.law != "rolling"
+            or self.smooth
+            or self.relief is not None
+            or x.dtype != jnp.float32
+            or not all(isinstance(c, float) for c in coefficients)
+        ):
+            return False
+        if not native_lib.available():
+            native_lib.warn_unavailable()
+            return False
+        return True
+
+    def _native_totals(self, x, v):
+        """:meth:`totals` by the native kernel; its gradient is the XLA path's (the reference)."""
+
+        def kernel(x, v):
+            idx = self.masses
+            xw = jnp.take(x, idx, axis=1, mode=IN_RANGE)
+            vw = jnp.take(v, idx, axis=1, mode=IN_RANGE)
+            cells, inside = self.grid.cells(xw[:2])
+            a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
+            axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
+            k = self.grid.capacity if self.nearest is None else min(self.nearest, self.grid.capacity)
+            law = {
+                "stiffness": self.stiffness,
+                "damping": self.damping,
+                "friction": self.friction,
+                "rolling_resistance": self.rolling_resistance,
+                "slip_velocity": self.slip_velocity,
+            }
+            rows = self._rows(jnp.float32)
+            force, normal, crowded = native_lib.rolling_contact(
+                xw, vw, axle, cells, rows, self.radii, nearest=k, law=law
+            )
+            flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
+                jnp.any(crowded != 0, axis=0), FLAG_CONTACT_OVERFLOW, 0
+            )
+            return force, normal, flags.astype(jnp.int32)
+
+        @jax.custom_vjp
+        def totals(x, v):
+            return kernel(x, v)
+
+        def forward(x, v):
+            return kernel(x, v), (x, v)
+
+        def backward(saved, cotangents):
+            _, pullback = jax.vjp(lambda x, v: self._xla_totals(x, v)[:2], *saved)
+            return pullback(cotangents[:2])
+
+        totals.defvjp(forward, backward)
+        return totals(x, v)
 
     def __call__(self, x, v, params_k, step, extra=None):
         """The force hook: ``(force (dim, n, *batch), flags)``; driven: ``(force, flags, {"spin": omega'})``.
@@ -577,6 +545,7 @@ def terrain_contact(
     nearest=NEAREST,
     memory_budget=None,
     drive=None,
+    native=False,
 ) -> TerrainContact:
     """The contact hook between a vehicle's wheels and a terrain (and rocks).
 
@@ -596,6 +565,7 @@ def terrain_contact(
       memory_budget: of the grid and its tables (:class:`ContactGrid`).
       drive: a :class:`~mass_net.drive.WheelDrive` of the vehicle's wheels, a
         :class:`~mass_net.drive.TrackDrive` of its tracks, or ``None`` (towed).
+      native: the exact law of towed rolling wheels by the CPU kernel of :mod:`mass_net.native`.
     """
     centers = np.asarray(terrain.centers, np.float64)
     radii = np.full(centers.shape[0], float(terrain.radius))
@@ -628,4 +598,5 @@ def terrain_contact(
         load=load,
         nearest=nearest,
         drive=drive,
+        native=native,
     )

@@ -1,0 +1,203 @@
+// The rigid terrain contact of mass_net.contacts.TerrainContact for rolling (towed) wheels, written for the CPU:
+// an XLA FFI custom call that the exact (non-smooth) law of a float32 world runs instead of its XLA program.
+//
+// Per wheel and rollout: the cell's row of candidates (x, y, z, radius; the cell's floor), the overlap of every
+// candidate, the `nearest` deepest (mass_net.contacts.largest's order: by overlap, the lower index first on
+// ties), the rolling law (mass_net.laws.rolling_terms, exact) on them, summed in that order. Rollouts are
+// independent and each is computed alone, lane by lane: the result of a rollout does not depend on the batch
+// it is in (the verdicts' batch invariance). Layout as the kernel's: component first, batch innermost.
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+constexpr int kLanes = 16;
+constexpr int kMaxCapacity = 64;
+constexpr int kMaxNearest = 16;
+
+// (r, u) of d: mass_net.vectors.direction, r = sq * rsqrt(sq), u = rsqrt(sq) d, zero at sq = 0
+#define DIRECTION(dx, dy, dz, r, ux, uy, uz)                  \
+  do {                                                        \
+    float sq_ = dx * dx + dy * dy + dz * dz;                  \
+    float inv_ = sq_ > 0.0f ? 1.0f / std::sqrt(sq_) : 0.0f;   \
+    r = sq_ * inv_;                                           \
+    ux = inv_ * dx;                                           \
+    uy = inv_ * dy;                                           \
+    uz = inv_ * dz;                                           \
+  } while (0)
+
+inline float Min1(float a) { return a < 1.0f ? a : 1.0f; }
+
+struct Law {
+  float stiffness, damping, friction, rolling, slip_velocity;
+};
+
+// One wheel, lanes [0, nl) of a block starting at rollout b0.
+void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t* cells, const float* rows,
+                int C, int K, float radius, const Law& law, int64_t W, int64_t B, int64_t w, int64_t b0, int nl,
+                float* force, float* normal, int32_t* crowded) {
+  alignas(64) float tab[4 * kMaxCapacity][kLanes];
+  alignas(64) float floor_z[kLanes];
+  const int64_t stride_c = W * B;  // between components
+  const int64_t o = w * B + b0;
+  const float* lane_rows[kLanes];
+  for (int l = 0; l < kLanes; ++l) {  // every lane's row requested first: their latencies overlap
+    lane_rows[l] = rows + static_cast<int64_t>(cells[o + (l < nl ? l : 0)]) * 5 * C;
+    for (int r = 0; r < 5 * C; r += 16) __builtin_prefetch(lane_rows[l] + r);
+  }
+  for (int l = 0; l < kLanes; ++l) {
+    const float* row = lane_rows[l];
+    for (int r = 0; r < 4 * C; ++r) tab[r][l] = row[r];
+    floor_z[l] = row[4 * C];
+  }
+  alignas(64) float px[kLanes], py[kLanes], pz[kLanes];
+  for (int l = 0; l < kLanes; ++l) {
+    const int64_t i = o + (l < nl ? l : 0);
+    px[l] = xw[i];
+    py[l] = xw[stride_c + i];
+    pz[l] = xw[2 * stride_c + i];
+  }
+  float best[kMaxNearest + 1][kLanes];
+  int32_t order[kMaxNearest + 1][kLanes];
+  for (int j = 0; j <= K; ++j)
+    for (int l = 0; l < kLanes; ++l) {
+      best[j][l] = -INFINITY;
+      order[j][l] = 0;
+    }
+  for (int c = 0; c < C; ++c) {
+    float val[kLanes];
+    int32_t id[kLanes];
+#pragma omp simd
+    for (int l = 0; l < kLanes; ++l) {
+      float gx = px[l] - tab[c][l], gy = py[l] - tab[C + c][l], gz = pz[l] - tab[2 * C + c][l];
+      float gap2 = gx * gx + gy * gy + gz * gz;
+      float reach = tab[3 * C + c][l] + radius;
+      val[l] = reach * reach - gap2;
+      id[l] = c;
+    }
+    for (int j = 0; j <= K; ++j) {
+#pragma omp simd
+      for (int l = 0; l < kLanes; ++l) {
+        bool gt = (val[l] > best[j][l]) | ((val[l] == best[j][l]) & (id[l] < order[j][l]));
+        float bv = best[j][l];
+        int32_t bi = order[j][l];
+        best[j][l] = gt ? val[l] : bv;
+        order[j][l] = gt ? id[l] : bi;
+        val[l] = gt ? bv : val[l];
+        id[l] = gt ? bi : id[l];
+      }
+    }
+  }
+  // the K deepest candidates' coordinates, slot by slot, lane-innermost: the law's loop runs on whole vectors
+  alignas(64) float sel[kMaxNearest][4][kLanes];
+  for (int j = 0; j < K; ++j)
+    for (int l = 0; l < kLanes; ++l) {
+      const int c = order[j][l];
+      for (int f = 0; f < 4; ++f) sel[j][f][l] = tab[f * C + c][l];
+    }
+  alignas(64) float vx_[kLanes], vy_[kLanes], vz_[kLanes], ax_[kLanes], ay_[kLanes], az_[kLanes];
+  for (int l = 0; l < kLanes; ++l) {
+    const bool live = l < nl;
+    vx_[l] = live ? vw[o + l] : 0.0f;
+    vy_[l] = live ? vw[stride_c + o + l] : 0.0f;
+    vz_[l] = live ? vw[2 * stride_c + o + l] : 0.0f;
+    ax_[l] = live ? ax[o + l] : 0.0f;
+    ay_[l] = live ? ax[stride_c + o + l] : 0.0f;
+    az_[l] = live ? ax[2 * stride_c + o + l] : 0.0f;
+  }
+  alignas(64) float fx[kLanes], fy[kLanes], fz[kLanes], gs[kLanes];
+  for (int l = 0; l < kLanes; ++l) fx[l] = fy[l] = fz[l] = gs[l] = 0.0f;
+  for (int j = 0; j < K; ++j) {
+#pragma omp simd
+    for (int l = 0; l < kLanes; ++l) {
+      float dx = px[l] - sel[j][0][l], dy = py[l] - sel[j][1][l], dz = pz[l] - sel[j][2][l];
+      float vx = vx_[l], vy = vy_[l], vz = vz_[l];
+      float distance = sel[j][3][l] + radius;
+      float r, ux, uy, uz;
+      DIRECTION(dx, dy, dz, r, ux, uy, uz);
+      float wv = vx * ux + vy * uy + vz * uz;
+      float overlap = distance - r;
+      float pen = overlap > 0.0f ? overlap : 0.0f;
+      float mag = law.stiffness * pen - law.damping * wv;
+      mag = mag > 0.0f ? mag : 0.0f;
+      float g = mag * (overlap > 0.0f ? 1.0f : 0.0f);
+      float tx = vx - wv * ux, ty = vy - wv * uy, tz = vz - wv * uz;
+      float axx = ax_[l], axy = ay_[l], axz = az_[l];
+      float au = axx * ux + axy * uy + axz * uz;
+      float qx = axx - au * ux, qy = axy - au * uy, qz = axz - au * uz;
+      float qr, ex, ey, ez;
+      DIRECTION(qx, qy, qz, qr, ex, ey, ez);
+      (void)qr;
+      float ta = tx * ex + ty * ey + tz * ez;
+      float latx = ta * ex, laty = ta * ey, latz = ta * ez;
+      float lonx = tx - latx, lony = ty - laty, lonz = tz - latz;
+      float s_lat, t1x, t1y, t1z, s_lon, t2x, t2y, t2z;
+      DIRECTION(latx, laty, latz, s_lat, t1x, t1y, t1z);
+      DIRECTION(lonx, lony, lonz, s_lon, t2x, t2y, t2z);
+      float lat = g * law.friction * Min1(s_lat / law.slip_velocity);
+      float lon = g * law.rolling * Min1(s_lon / law.slip_velocity);
+      fx[l] += lat * t1x + lon * t2x + -g * ux;
+      fy[l] += lat * t1y + lon * t2y + -g * uy;
+      fz[l] += lat * t1z + lon * t2z + -g * uz;
+      gs[l] += g;
+    }
+  }
+  for (int l = 0; l < nl; ++l) {
+    force[o + l] = -fx[l];
+    force[stride_c + o + l] = -fy[l];
+    force[2 * stride_c + o + l] = -fz[l];
+    normal[o + l] = gs[l];
+    crowded[o + l] = (best[K][l] > 0.0f) | (pz[l] < floor_z[l]);
+  }
+}
+
+ffi::Error ContactImpl(ffi::Buffer<ffi::F32> xw, ffi::Buffer<ffi::F32> vw, ffi::Buffer<ffi::F32> axle,
+                       ffi::Buffer<ffi::S32> cells, ffi::Buffer<ffi::F32> rows, ffi::Buffer<ffi::F32> radii,
+                       ffi::ResultBuffer<ffi::F32> force, ffi::ResultBuffer<ffi::F32> normal,
+                       ffi::ResultBuffer<ffi::S32> crowded, int32_t nearest, float stiffness, float damping,
+                       float friction, float rolling, float slip_velocity) {
+  auto dims = xw.dimensions();
+  if (dims.size() < 2 || dims[0] != 3) return ffi::Error::InvalidArgument("positions must be (3, wheels, *batch)");
+  const int64_t W = dims[1];
+  int64_t B = 1;
+  for (size_t i = 2; i < dims.size(); ++i) B *= dims[i];
+  auto rd = rows.dimensions();
+  if (rd.size() != 3 || rd[1] != 5) return ffi::Error::InvalidArgument("rows must be (cells + 1, 5, capacity)");
+  const int C = static_cast<int>(rd[2]);
+  const int K = nearest < C ? nearest : C;
+  if (C > kMaxCapacity || K > kMaxNearest) return ffi::Error::InvalidArgument("capacity or nearest too large");
+  const Law law{stiffness, damping, friction, rolling, slip_velocity};
+  for (int64_t w = 0; w < W; ++w)
+    for (int64_t b0 = 0; b0 < B; b0 += kLanes) {
+      const int nl = static_cast<int>(B - b0 < kLanes ? B - b0 : kLanes);
+      WheelBlock(xw.typed_data(), vw.typed_data(), axle.typed_data(), cells.typed_data(), rows.typed_data(), C,
+                 K, radii.typed_data()[w], law, W, B, w, b0, nl, force->typed_data(), normal->typed_data(),
+                 crowded->typed_data());
+    }
+  return ffi::Error::Success();
+}
+
+}  // namespace
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(PhysplanRollingContact, ContactImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::S32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Attr<int32_t>("nearest")
+                                  .Attr<float>("stiffness")
+                                  .Attr<float>("damping")
+                                  .Attr<float>("friction")
+                                  .Attr<float>("rolling")
+                                  .Attr<float>("slip_velocity"));

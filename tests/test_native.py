@@ -1,0 +1,144 @@
+"""The native contact kernel (mass_net.native) against the XLA path it replaces.
+
+rover6 towed on small hills (the world of ``benchmarks/bench_terrain.py``, 48 x 48 balls), float32. The
+kernel and the XLA program differ by rounding only (XLA contracts multiply-adds into FMAs, the kernel does
+not), so the tolerances are float32's: forces within 1e-5 of their scale for one step from the same
+states, positions within 1e-5 relative after 100 steps. Longer rollouts part further by the contacts'
+amplification of rounding (about 1e-4 after 1,000 steps), as two XLA programs that round differently do.
+A rollout's bits do not depend on its batch.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mass_net import NetworkBuilder, batch_rollout, contacts, native, terrain, vehicles
+
+pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernel unavailable: {native.reason()}")
+
+RADIUS = 0.15
+
+
+def _world(native_on, side=48, smooth=False):
+    size = (side * RADIUS, side * RADIUS * np.sqrt(3) / 2)
+    ground = terrain.place_on_heightfield(terrain.hills(size=size, height=0.4, seed=1), radius=RADIUS)
+    b = NetworkBuilder(3)
+    rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
+    target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
+    n = len(rover.pull)
+    b.add_links("target", "attraction", rover.pull, np.full(n, target), stiffness=40.0, max_force=30.0, damping=20.0)
+    net = b.build()
+    hook = contacts.terrain_contact(ground, rover, native=native_on, smooth=smooth)
+    sim = hook.integrator(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81))
+    return net, sim, hook, rover, target, ground
+
+
+def _starts(net, rover, target, ground, batch, seed=0):
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = ground.bounds
+    local = np.asarray(net.positions, np.float64)
+    out = np.empty((batch,) + local.shape)
+    for i in range(batch):
+        cx, cy = rng.uniform(x0 + 2, x1 - 2), rng.uniform(y0 + 2, y1 - 2)
+        heading = rng.uniform(0, 2 * np.pi)
+        c, s = np.cos(heading), np.sin(heading)
+        p = local.copy()
+        p[:, :2] = local[:, :2] @ np.array([[c, -s], [s, c]]).T + (cx, cy)
+        near = np.linalg.norm(ground.centers[:, :2] - (cx, cy), axis=1) < 1.0
+        p[:, 2] += np.max(ground.centers[near, 2]) + ground.radius + 0.03
+        p[target] = (cx + 3 * c, cy + 3 * s, p[rover.reference[0], 2])
+        out[i] = p
+    return jnp.asarray(out, jnp.float32)
+
+
+@pytest.fixture(scope="module")
+def worlds():
+    return {flag: _world(flag) for flag in (False, True)}
+
+
+@pytest.fixture(scope="module")
+def settled(worlds):
+    """Kernel positions and velocities of 32 rollouts settled for 0.3 s on the XLA path: wheels on the hills."""
+    net, sim, _, rover, target, ground = worlds[False]
+    state, _ = batch_rollout(sim, sim.init(_starts(net, rover, target, ground, 32)), net.params, 300)
+    ks = sim.kernel_state(state)
+    return ks.position, sim.kernel_velocity(ks)
+
+
+def test_the_kernel_runs_where_it_can_and_the_xla_path_elsewhere(worlds):
+    x = jnp.zeros((3, 30, 4), jnp.float32)
+    assert worlds[True][2].runs_native(x) and not worlds[False][2].runs_native(x)
+    assert not worlds[True][2].runs_native(np.zeros((3, 30, 4)))  # float64: the XLA path
+    assert not _world(True, side=16, smooth=True)[2].runs_native(x)  # the smooth law: the XLA path
+    per_rollout = worlds[True][2].varied(friction=jnp.full((4,), 0.5, jnp.float32))
+    assert not per_rollout.runs_native(x)  # a ground law per rollout (an ensemble): the XLA path
+
+
+def test_forces_match_the_xla_path_from_the_same_states(worlds, settled):
+    f_xla, g_xla, flags_xla = jax.jit(worlds[False][2].totals)(*settled)
+    f_nat, g_nat, flags_nat = jax.jit(worlds[True][2].totals)(*settled)
+    scale = float(jnp.max(jnp.abs(f_xla)))
+    assert scale > 50.0  # the wheels carry the rover (70 kg): the comparison is of real contact forces
+    assert float(jnp.max(jnp.abs(f_nat - f_xla))) <= 1e-5 * scale
+    assert float(jnp.max(jnp.abs(g_nat - g_xla))) <= 1e-5 * float(jnp.max(g_xla))
+    np.testing.assert_array_equal(np.asarray(flags_nat), np.asarray(flags_xla))
+
+
+def test_positions_after_100_steps_match_and_the_bits_do_not_depend_on_the_batch(worlds):
+    finals = {}
+    for flag in (False, True):
+        net, sim, _, rover, target, ground = worlds[flag]
+        state = sim.init(_starts(net, rover, target, ground, 48))
+        finals[flag] = batch_rollout(sim, state, net.params, 100, every=100)[0]
+    a, b = np.asarray(finals[False].position), np.asarray(finals[True].position)
+    assert np.max(np.abs(b - a)) <= 1e-5 * np.max(np.abs(a))
+    np.testing.assert_array_equal(np.asarray(finals[True].flags), np.asarray(finals[False].flags))
+    net, sim, _, rover, target, ground = worlds[True]
+    # 16 rollouts, 8 a device: one block of 16 lanes, half padding (a batch of whole lanes, parallel.LANES: the
+    # XLA path's own batch invariance holds for those)
+    few = sim.init(_starts(net, rover, target, ground, 48)[:16])
+    alone = batch_rollout(sim, few, net.params, 100, every=100)[0]
+    np.testing.assert_array_equal(np.asarray(alone.position), b[:16])
+
+
+def test_the_gradient_is_the_xla_paths(worlds, settled):
+    """The kernel's VJP is the XLA path's: the gradient of a weighted sum of the contact forces and normal
+    loads, from settled states, within 1e-4 of its scale on both paths."""
+    weights = jnp.asarray(np.random.default_rng(1).standard_normal((3, 6, 1)), jnp.float32)
+
+    def loss(x, v, contact):
+        force, normal, _ = contact.totals(x, v)
+        return jnp.sum(weights * force) + jnp.sum(normal)
+
+    grads = {
+        flag: jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(*settled, worlds[flag][2])
+        for flag in (False, True)
+    }
+    for g_nat, g_xla in zip(grads[True], grads[False]):
+        scale = float(jnp.max(jnp.abs(g_xla)))
+        assert scale > 0 and np.all(np.isfinite(np.asarray(g_nat)))
+        assert float(jnp.max(jnp.abs(g_nat - g_xla))) <= 1e-4 * scale
+
+
+def test_without_a_compiler_the_contact_warns_once_and_runs_its_xla_path(monkeypatch, worlds):
+    monkeypatch.setattr(native, "_compiler", lambda: None)
+    native._load.cache_clear()
+    native.warn_unavailable.cache_clear()
+    try:
+        assert not native.available() and "compiler" in native.reason()
+        x = jnp.zeros((3, 30, 4), jnp.float32)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert not worlds[True][2].runs_native(x)
+            assert not worlds[True][2].runs_native(x)
+        assert len(caught) == 1 and "XLA path" in str(caught[0].message)
+    finally:
+        monkeypatch.undo()
+        native._load.cache_clear()
+        native.warn_unavailable.cache_clear()
+        assert native.available()
