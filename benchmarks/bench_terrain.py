@@ -17,6 +17,10 @@ that stays fair on a shared machine) and in wall seconds. ``--soil`` adds
 (:mod:`mass_net.soil_contact`: every candidate column evaluated, the sinkage
 of every terrain ball kept per rollout) against the rigid, towed rover on the
 same terrain in the same run, with the memory per rollout of each.
+``--native`` adds ``{"case": "native", ...}``: the towed rover6 with its
+contact run by the CPU kernel of :mod:`mass_net.native` against the same
+world on its XLA path, alternated, with the ratios of wall and CPU seconds
+(and ``native_over_limit`` when the limit ran).
 
 Then the limit (``benchmarks/limit/``): the same rover6 step on 128 x 128 at
 batch 1024 written in C for this machine, built here with the system
@@ -52,6 +56,7 @@ import jaxlib  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mass_net import NetworkBuilder, batch_rollout, contacts, drive, integrate, soil_contact, terrain, vehicles  # noqa: E402
+from mass_net import native as native_lib  # noqa: E402
 from mass_net import soil as soil_lib  # noqa: E402
 from mass_net.vectors import direction  # noqa: E402
 
@@ -75,10 +80,11 @@ def hilly_terrain(balls_per_side, seed=1):
 PULL = dict(stiffness=200.0, max_force=150.0, damping=100.0)  # the target's law (N/m, N, N*s/m)
 
 
-def rover_world(ground, nearest=NEAREST, driven=False, soil=None):
+def rover_world(ground, nearest=NEAREST, driven=False, soil=None, native=False):
     """rover6 and its target: towed (attraction links to its pull masses) or ``driven`` (the same pull on
     its reference point is its motors' command, :mod:`mass_net.drive`); on rigid ground, or on the plastic
-    ``soil`` (a :class:`mass_net.soil.Soil`, :func:`mass_net.soil_contact.soil_contact`)."""
+    ``soil`` (a :class:`mass_net.soil.Soil`, :func:`mass_net.soil_contact.soil_contact`); ``native``: the rigid
+    contact's law by the CPU kernel of :mod:`mass_net.native`."""
     b = NetworkBuilder(3)
     rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
     target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
@@ -100,7 +106,7 @@ def rover_world(ground, nearest=NEAREST, driven=False, soil=None):
         positions = np.asarray(net.positions, np.float64)
         wheels = drive.WheelDrive(rover, positions, dt=1e-3, max_torque=60.0, max_speed=30.0, wheel_mass=mass)
     if soil is None:
-        hook = contacts.terrain_contact(ground, rover, nearest=nearest, drive=wheels)
+        hook = contacts.terrain_contact(ground, rover, nearest=nearest, drive=wheels, native=native)
     else:
         hook = soil_contact.soil_contact(ground, rover, soil, drive=wheels)
     if driven:
@@ -143,9 +149,9 @@ def _block(tree):
     jax.tree_util.tree_map(lambda a: a.block_until_ready(), tree)
 
 
-def bench(balls_per_side, batch, steps, repeats, nearest=NEAREST, driven=False, ground=None, soil=None):
+def bench(balls_per_side, batch, steps, repeats, nearest=NEAREST, driven=False, ground=None, soil=None, native=False):
     ground = hilly_terrain(balls_per_side) if ground is None else ground
-    net, sim, hook, rover, target = rover_world(ground, nearest, driven, soil)
+    net, sim, hook, rover, target = rover_world(ground, nearest, driven, soil, native)
     state = sim.init(starts(net, rover, target, ground, batch))
     run = lambda: batch_rollout(sim, state, net.params, steps, every=10)  # noqa: E731
     t0 = time.perf_counter()
@@ -345,6 +351,7 @@ def main(argv=None):
     parser.add_argument("--no-limit", action="store_true", help="skip the C reference (the limit)")
     parser.add_argument("--drive", action="store_true", help="add the driven-wheels line (see above)")
     parser.add_argument("--soil", action="store_true", help="add the plastic-soil line (see above)")
+    parser.add_argument("--native", action="store_true", help="add the native-kernel line (see above)")
     parser.add_argument(
         "--nearest", default=str(NEAREST), help=f"candidates the law runs on: a number (default {NEAREST}) or 'all'"
     )
@@ -376,7 +383,48 @@ def main(argv=None):
         emit(bench_drive(min(args.sides), big, args.steps, args.repeats, nearest), args.json)
     if args.soil:
         emit(bench_soil(min(args.sides), big, args.steps, args.repeats), args.json)
+    if args.native:
+        limit = next((r["rollout_steps_per_s"] for r in rows if r["case"] == "limit"), None)
+        rows.append(bench_native(min(args.sides), big, args.steps, args.repeats, nearest, limit))
+        emit(rows[-1], args.json)
     return rows
+
+
+def bench_native(side, batch, steps, repeats, nearest=NEAREST, limit=None, rounds=2):
+    """rover6 towed with the contact by the native kernel against its XLA path, one terrain, ``rounds`` times
+    each in alternation (medians); with the ``limit`` (rollout-steps/s of the C step), the kernel's share of it."""
+    if not native_lib.available():
+        raise SystemExit(f"bench_terrain: {native_lib.reason()}; --native needs the kernel")
+    ground = hilly_terrain(side)
+    runs = {"xla": [], "native": []}
+    for _ in range(rounds):
+        for name in runs:
+            runs[name].append(bench(side, batch, steps, repeats, nearest, ground=ground, native=name == "native"))
+    med = {
+        name: (statistics.median(r["wall_s"] for r in rs), statistics.median(r["cpu_s"] for r in rs))
+        for name, rs in runs.items()
+    }
+    work = batch * steps
+    row = {
+        "case": "native",
+        "vehicle": "rover6",
+        "terrain_side": side,
+        "terrain_balls": ground.n_balls,
+        "batch": batch,
+        "steps": steps,
+        "soil": "rigid",
+        "drive": "towed",
+        "rollout_steps_per_s": work / med["native"][0],
+        "xla_rollout_steps_per_s": work / med["xla"][0],
+        "wall_ratio": med["xla"][0] / med["native"][0],
+        "cpu_ratio": med["xla"][1] / med["native"][1],
+        "flagged": runs["native"][-1]["flagged"],
+        "diverged": runs["native"][-1]["diverged"],
+        "flags": " ".join(native_lib.FLAGS),
+    }
+    if limit is not None:
+        row["native_over_limit"] = row["rollout_steps_per_s"] / limit
+    return row
 
 
 def bench_drive(side, batch, steps, repeats, nearest=NEAREST):

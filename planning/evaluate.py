@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mass_net import drive, integrate, parallel
+from mass_net import drive, integrate, native, parallel
 from planning import cache
 from planning import ensemble as ensemble_lib
 from planning import targets as targets_lib
@@ -285,7 +285,7 @@ def _export(world, tree, leaves, n_samples, record_every, relief_grid):
     def rollout_program(*flat):
         return _run(world, *jax.tree_util.tree_unflatten(tree, flat), n_samples, record_every, relief_grid)
 
-    return jax.export.export(jax.jit(rollout_program))(*leaves)
+    return native.export(rollout_program, *leaves)
 
 
 _LOCATION = re.compile(r"^#loc.*$|\s*loc\(#loc\d*\)|\s*loc\([^()]*\)", re.M)

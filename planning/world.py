@@ -86,7 +86,14 @@ def _ground_contact(scenario, terrain, vehicle, smooth, budget, wheels):
     rocks = rock_balls(scenario, terrain.surface)
     if scenario.terrain.soil != "plastic":
         return contacts.terrain_contact(
-            terrain, vehicle, obstacles=rocks, smooth=smooth, gravity=GRAVITY, memory_budget=budget, drive=wheels
+            terrain,
+            vehicle,
+            obstacles=rocks,
+            smooth=smooth,
+            gravity=GRAVITY,
+            memory_budget=budget,
+            drive=wheels,
+            native=scenario.sim.native_contact,
         )
     if vehicle.contact_law == "rolling" and not np.all(np.asarray(vehicle.wheel_width) > 0):
         raise WorldError(

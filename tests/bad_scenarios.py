@@ -115,6 +115,11 @@ BAD = [
     ("too_many_settle_steps", _edit(_3D, "settle = 0.5", "settle = 1e30"), "sim.settle"),
     ("zero_sample_every", _edit(_2D, "duration = 20.0\n", "duration = 20.0\nsample_every = 0\n"), "sim.sample_every"),
     ("unknown_precision", _edit(_2D, "duration = 20.0\n", 'duration = 20.0\nprecision = "float16"\n'), "sim.precision"),
+    (
+        "string_native_contact",
+        _edit(_2D, "duration = 20.0\n", 'duration = 20.0\nnative_contact = "yes"\n'),
+        "sim.native_contact",
+    ),
     ("placements_count", _edit(_2D, "max_force = 120.0\n", "placements = [[10.0, 0.5]]\n"), "targets.placements"),
     ("terrain_in_2d", _edit(_2D, "[channel]", _TERRAIN_3D + "\n[channel]"), "terrain"),
     ("rover6_in_2d", _edit(_2D, 'kind = "train"', 'kind = "rover6"'), "vehicle.kind"),

@@ -78,6 +78,11 @@ Top level (required unless a default is given):
   10,000,000.
 * ``drag = 0.0``: medium drag coefficient ``c`` (N*s/m): a force ``-c v`` on every mass, non-negative.
 * ``precision = "float32"``: ``"float32"`` or ``"float64"``.
+* ``native_contact = false``: ``true`` runs the exact law of the rigid ground under
+  towed rolling wheels (rover6, rigid6 on a rigid terrain) in float32 through
+  the CPU kernel of :mod:`mass_net.native`, built on first use with the system's
+  C++ compiler (without one: a warning, and the XLA path); the same results to
+  float32 rounding, faster on the CPU. Other cases run the XLA path.
 
 ``[vehicle]`` (required):
 

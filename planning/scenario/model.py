@@ -61,7 +61,8 @@ class _Params(Mapping):
 
 @dataclasses.dataclass(frozen=True)
 class Sim:
-    """Time integration. ``dt``, ``duration``, ``settle`` in s; ``drag`` in N*s/m (per mass)."""
+    """Time integration. ``dt``, ``duration``, ``settle`` in s; ``drag`` in N*s/m (per mass); ``native_contact``:
+    the rigid terrain contact of rolling wheels by the CPU kernel of :mod:`mass_net.native`."""
 
     dt: float = 0.001
     duration: float = 30.0
@@ -69,6 +70,7 @@ class Sim:
     settle: float = 1.0
     drag: float = 0.0
     precision: str = "float32"
+    native_contact: bool = False
 
     @property
     def steps(self) -> int:

@@ -119,6 +119,7 @@ SIM = keys(
     settle=Number(ge=0, unit="s"),
     drag=_NON_NEGATIVE,
     precision=String(choices=PRECISIONS),
+    native_contact=Boolean(),
 )
 VEHICLE = keys(
     model.Vehicle,
