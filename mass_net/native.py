@@ -2,7 +2,7 @@
 
 :class:`~mass_net.contacts.TerrainContact` built with ``native=True`` runs its
 exact law for towed rolling wheels through the XLA FFI custom call of
-``mass_net/native/contact.cc`` instead of its XLA program, where it can (see
+``mass_net/kernels/contact.cc`` instead of its XLA program, where it can (see
 :func:`supports`); the XLA path stays the reference that the tests compare
 the kernel with, and the path every other case, accelerators included, runs.
 
@@ -45,7 +45,7 @@ import numpy as np
 
 __all__ = ["FLAGS", "SOURCE", "TARGET", "available", "export", "library_path", "reason", "rolling_contact"]
 
-SOURCE = Path(__file__).resolve().parent / "native" / "contact.cc"
+SOURCE = Path(__file__).resolve().parent / "kernels" / "contact.cc"
 TARGET = "physplan_rolling_contact"
 #: The kernel's compiler flags. ``-fno-math-errno -fno-trapping-math`` let the compiler vectorise the law's
 #: ``sqrt`` and divisions (with them, GCC 12 left its loop scalar: the kernel was 2x slower than XLA's program);
