@@ -26,13 +26,16 @@ executes the deserialized program, so a cache hit cannot change a bit.
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import functools
 import hashlib
 import os
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 
-__all__ = ["DEFAULT_MAX_BYTES", "MAX_EXPORTS", "clear", "default_dir", "enable", "exported", "info"]
+__all__ = ["DEFAULT_MAX_BYTES", "MAX_EXPORTS", "clear", "default_dir", "enable", "exported", "info", "key_text"]
 
 DEFAULT_MAX_BYTES = 2 * 2**30
 """The cache folder's size cap (bytes): JAX drops the least recently used entries beyond it."""
@@ -130,6 +133,63 @@ def exported(key, trace):
     except OSError:  # an unwritable cache never refuses a run
         pass
     return jax.export.deserialize(data)
+
+
+def key_text(value) -> str:
+    """``value`` as text that names every number and choice in it, the same in every process (for :func:`exported`).
+
+    Derived mechanically, so that a constant a traced program closes over
+    cannot be left out of its key: an object with a ``fingerprint()`` (a
+    :class:`~planning.world.World`) gives that; arrays their dtype, shape and
+    a digest of their bytes; dataclasses, mappings, sequences and physplan's own
+    objects (``planning``, ``mass_net``) every field in turn; numbers, text,
+    enums, paths and ``None`` their ``repr``. Anything else (a function, a
+    compiled program, another library's object) raises ``TypeError``: the
+    caller leaves it out on purpose or says how it enters the trace.
+    """
+    return _key_text(value, 0)
+
+
+_KEY_DEPTH = 32
+
+
+def _key_text(value, depth) -> str:
+    import numpy as np
+
+    if depth > _KEY_DEPTH:
+        raise TypeError(f"key_text: nested deeper than {_KEY_DEPTH} (a cycle?) at {type(value).__qualname__}")
+    down = depth + 1
+    if value is None or isinstance(value, (bool, int, float, complex, str, bytes, enum.Enum, Path)):
+        return repr(value)
+    if isinstance(value, np.generic):
+        return f"{value.dtype}:{value.item()!r}"
+    fingerprint = getattr(value, "fingerprint", None)
+    if callable(fingerprint) and not isinstance(value, type):
+        return f"{type(value).__qualname__}#{fingerprint()}"
+    if isinstance(value, np.ndarray) or type(value).__module__.startswith("jax"):
+        try:
+            a = np.ascontiguousarray(np.asarray(value))
+        except Exception:  # a tracer, a compiled function: not a constant
+            raise TypeError(f"key_text: cannot name a {type(value).__qualname__}") from None
+        if a.dtype == object:
+            raise TypeError("key_text: an object array has no bytes to name")
+        return f"array({a.dtype},{a.shape},{hashlib.sha256(a.tobytes()).hexdigest()})"
+    if isinstance(value, Mapping):
+        items = sorted((_key_text(k, down), _key_text(v, down)) for k, v in value.items())
+        return "{" + ",".join(f"{k}:{v}" for k, v in items) + "}"
+    if isinstance(value, (list, tuple, frozenset, set)):
+        parts = [_key_text(v, down) for v in value]
+        if isinstance(value, (frozenset, set)):
+            parts.sort()
+        return f"{type(value).__name__}(" + ",".join(parts) + ")"
+    name = f"{type(value).__module__}.{type(value).__qualname__}"
+    if dataclasses.is_dataclass(value):
+        fields = [(f.name, getattr(value, f.name)) for f in dataclasses.fields(value)]
+    elif type(value).__module__.split(".")[0] in ("planning", "mass_net") and hasattr(value, "__dict__"):
+        fields = sorted(vars(value).items())
+    else:
+        raise TypeError(f"key_text: cannot name a {name}; leave it out of the key or say what it holds")
+    return name + "(" + ",".join(f"{k}={_key_text(v, down)}" for k, v in fields) + ")"
 
 
 def _prune(folder: Path) -> None:

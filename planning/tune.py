@@ -45,6 +45,7 @@ import numpy as np
 
 from mass_net import parallel, vectors
 from mass_net.files import atomic_target
+from planning import cache
 from planning import targets as targets_lib
 from planning import tune_methods as methods
 from planning.ensemble import Ensemble
@@ -145,10 +146,14 @@ class Objective:
             effort=w.w_effort,
         )
         self.compile_s = 0.0
-        self._value_and_grad = jax.jit(jax.value_and_grad(self._total, has_aux=True))
-        self._windowed_value_and_grad = jax.jit(jax.value_and_grad(self._windowed_total, has_aux=True))
-        self._value = jax.jit(self.losses)
-        self._windowed_total_value = jax.jit(lambda p, params, end, active: self.losses(p, params, (end, active)))
+        self._programs = {}  # (kind, input tree, input shapes) -> compiled program (:meth:`_program`)
+
+    #: What :meth:`trace_key` leaves out: the exact-law judge (its own program, :mod:`planning.evaluate`),
+    #: host-side bookkeeping and the compiled programs; every other attribute is a constant of the trace.
+    UNTRACED = frozenset({"exact", "exact_ensemble", "compile_s", "_programs"})
+
+    #: The programs of the objective: ``kind -> the traced function of (placements, params, *window)``.
+    KINDS = ("value_and_grad", "windowed_value_and_grad", "value", "windowed_value")
 
     # -- traceable ------------------------------------------------------------------------------
     def losses(self, placements, params=None, window=None):
@@ -222,11 +227,67 @@ class Objective:
         losses = self.losses(placements, params, window=(end, active))
         return jnp.sum(jnp.where(jnp.isfinite(losses), losses, 0.0)), losses
 
+    def traced(self, kind):
+        """The function of ``kind`` (:data:`KINDS`) that a program is traced from."""
+        if kind == "value_and_grad":
+            return jax.value_and_grad(self._total, has_aux=True)
+        if kind == "windowed_value_and_grad":
+            return jax.value_and_grad(self._windowed_total, has_aux=True)
+        if kind == "value":
+            return self.losses
+        if kind == "windowed_value":
+            return lambda p, params, end, active: self.losses(p, params, (end, active))
+        raise ValueError(f"unknown program {kind!r}; programs: {', '.join(self.KINDS)}")
+
     # -- host -----------------------------------------------------------------------------------
-    def _inputs(self, placements):
-        """Placements in the file's frame to the world's (:mod:`planning.frame`), on the devices."""
+    def trace_key(self, kind, args) -> str:
+        """The key of the traced program ``kind`` for ``args`` (:func:`planning.cache.exported`).
+
+        Derived mechanically (:func:`planning.cache.key_text`) from every attribute of the objective but
+        :data:`UNTRACED` (the smooth world's identity, its ensemble's samples, the goals, the path length,
+        the weights, the samples, the checkpoint setting, the batch, ...), the inputs' tree, shapes, dtypes
+        and shardings (the switching width and the world's numbers are inputs), the devices and the lanes;
+        :func:`~planning.cache.exported` adds this code's digest, JAX's version and the x64 mode. A new
+        attribute enters the key by itself; one that cannot be named raises ``TypeError``.
+        """
+        _, tree, shapes = _signature(args)
+        constants = {k: v for k, v in vars(self).items() if k not in self.UNTRACED}
+        backend = (jax.default_backend(), len(jax.devices()), parallel.LANES)
+        return repr((type(self).__qualname__, kind, cache.key_text(constants), str(tree), shapes, backend))
+
+    def program(self, kind, args):
+        """The compiled program ``kind`` (:data:`KINDS`) for ``args`` (a ``jax.stages.Compiled`` of their
+        leaves): traced once, or loaded from the cache folder (:func:`planning.cache.exported`); either way
+        the deserialized export runs, so where it came from changes no bit."""
+        leaves, tree, shapes = _signature(args)
+        compiled = self._programs.get((kind, tree, shapes))
+        if compiled is None:
+            traced = self.traced(kind)
+
+            def trace():
+                def objective_program(*flat):  # the name compile logs and counts see
+                    return traced(*jax.tree_util.tree_unflatten(tree, flat))
+
+                return jax.export.export(jax.jit(objective_program))(*leaves)
+
+            exported = cache.exported(self.trace_key(kind, args), trace)
+
+            def objective_program(*flat):
+                return exported.call(*flat)
+
+            compiled = self._programs[(kind, tree, shapes)] = jax.jit(objective_program).lower(*leaves).compile()
+        return compiled
+
+    def arguments(self, placements, window=None, width=None):
+        """``(kind, args)`` of a call: the program (:data:`KINDS` without ``value``) and its inputs, the
+        placements in the world's frame on the devices, the world's parameters (``width``: :meth:`parameters`)
+        and the window's ``(end, active)`` (:meth:`losses`)."""
         pl = jnp.asarray(np.asarray(placements, np.float64) - self.world.origin[:2], self.world.dtype)
-        return parallel.shard_batch(pl, self.batch)
+        args = (parallel.shard_batch(pl, self.batch), self.parameters(width))
+        if window is None:
+            return "", args
+        end, active = jnp.int32(int(window[0])), jnp.asarray(np.asarray(window[1], bool))
+        return "windowed_", (*args, end, active)
 
     def parameters(self, width=None):
         """The smooth world's :class:`~planning.world.WorldParams`; ``width`` (m, or ``None``: the scenario's)
@@ -250,13 +311,8 @@ class Objective:
         (:meth:`parameters`).
         """
         t0 = time.perf_counter()
-        params = self.parameters(width)
-        if window is None:
-            (_, losses), grads = self._value_and_grad(self._inputs(placements), params)
-        else:
-            end, active = int(window[0]), np.asarray(window[1], bool)
-            args = (self._inputs(placements), params, jnp.int32(end), jnp.asarray(active))
-            (_, losses), grads = self._windowed_value_and_grad(*args)
+        prefix, args = self.arguments(placements, window, width)
+        (_, losses), grads = self.program(prefix + "value_and_grad", args)(*jax.tree_util.tree_leaves(args))
         losses, grads = np.asarray(losses, np.float64), np.asarray(grads, np.float64)
         if not self.compile_s:
             self.compile_s = time.perf_counter() - t0
@@ -264,12 +320,8 @@ class Objective:
 
     def value(self, placements, window=None, width=None):
         """Losses ``(batch,)`` (forward only); ``window`` and ``width`` as in :meth:`value_and_grad`."""
-        params = self.parameters(width)
-        if window is None:
-            return np.asarray(self._value(self._inputs(placements), params), np.float64)
-        end, active = jnp.int32(int(window[0])), jnp.asarray(np.asarray(window[1], bool))
-        args = (self._inputs(placements), params, end, active)
-        return np.asarray(self._windowed_total_value(*args), np.float64)
+        prefix, args = self.arguments(placements, window, width)
+        return np.asarray(self.program(prefix + "value", args)(*jax.tree_util.tree_leaves(args)), np.float64)
 
     def judge(self, placements):
         """Exact-law metrics of up to ``judge_batch`` placements (a list of dicts)."""
@@ -280,6 +332,14 @@ class Objective:
         """Exact-law metrics of any number of placements, in chunks of ``judge_batch`` (one program)."""
         metrics, _ = self.exact.evaluate(placements)
         return metrics
+
+
+def _signature(args):
+    """``(leaves, tree, shapes)`` of a program's inputs: what one compiled program serves (shapes, dtypes,
+    shardings)."""
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    shapes = tuple((tuple(np.shape(a)), str(a.dtype), str(getattr(a, "sharding", None))) for a in leaves)
+    return leaves, tree, shapes
 
 
 def tune(

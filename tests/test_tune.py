@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from planning import cli, scenario
 from planning.tune import METHODS, Objective, tune
@@ -20,22 +19,47 @@ def _variant(path, **sim):
     return dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, **sim))
 
 
-def test_objective_gradient_matches_central_differences(x64):
+def test_objective_gradient_matches_central_differences_and_its_export_the_direct_trace(x64):
+    import jax
+
+    from planning import cache
+
+    cache.enable()  # the suite's own folder (conftest), as the CLI's tests enable it
     scn = _variant(EXAMPLES / "corridor_train.toml", duration=0.6, precision="float64")
-    obj = Objective(scn, 1)
-    p0 = scn.placements[None].copy()
-    p0[0, 0] += (0.3, -0.4)  # off the saved placement, so the pull's direction is generic
-    loss, grad = obj.value_and_grad(p0)
+    obj = Objective(scn, 2)  # one plan per device: the sharded program
+    p0 = np.stack([scn.placements, scn.placements])
+    p0[:, 0] += [(0.3, -0.4), (-0.2, 0.3)]  # off the saved placement, so the pull's direction is generic
+    loss, grad = obj.value_and_grad(p0)  # the exported program (planning.cache.exported)
     assert np.all(np.isfinite(grad)) and np.abs(grad).max() > 1e-6
+    direct = jax.jit(obj.traced("value_and_grad"))  # traced here, not exported
+
+    def direct_call(p):
+        (_, losses), grads = direct(*obj.arguments(p)[1])
+        return np.asarray(losses, np.float64), np.asarray(grads, np.float64)
+
+    # the exported program is the traced one: the same bits, no tolerance
+    d_loss, d_grad = direct_call(p0)
+    np.testing.assert_array_equal(loss, d_loss)
+    np.testing.assert_array_equal(grad, d_grad)
     h = 1e-5
     fd = np.zeros_like(p0)
     for idx in np.ndindex(p0.shape[1:]):
         up, down = p0.copy(), p0.copy()
-        up[(0, *idx)] += h
-        down[(0, *idx)] -= h
-        fd[(0, *idx)] = (obj.value(up)[0] - obj.value(down)[0]) / (2 * h)
+        up[(slice(None), *idx)] += h
+        down[(slice(None), *idx)] -= h
+        fd[(slice(None), *idx)] = (direct_call(up)[0] - direct_call(down)[0]) / (2 * h)
     np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-9)
-    assert loss[0] == pytest.approx(obj.value(p0)[0], rel=1e-12)
+    # an objective alike in this process loads the program from the cache folder instead of tracing it
+    traced = []
+    real = jax.export.export
+    try:
+        jax.export.export = lambda *a, **k: traced.append(1) or real(*a, **k)
+        again = Objective(scn, 2).value_and_grad(p0)
+    finally:
+        jax.export.export = real
+    assert not traced
+    np.testing.assert_array_equal(again[0], loss)
+    np.testing.assert_array_equal(again[1], grad)
 
 
 def test_sampling_methods_are_reproducible_and_count_their_rollouts():
@@ -97,12 +121,10 @@ def test_tune_cli_writes_a_scenario_that_evaluate_runs(tmp_path, capsys):
 
 
 def test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory():
-    import jax.numpy as jnp
-
     def temp_mib(duration, checkpoint):
         scn = _variant(EXAMPLES / "corridor_train.toml", duration=duration)
         obj = Objective(scn, 64, checkpoint=checkpoint)
-        compiled = obj._value_and_grad.lower(jnp.zeros((64, 2, 2), jnp.float32), obj.world.parameters()).compile()
+        compiled = obj.program("value_and_grad", obj.arguments(np.zeros((64, 2, 2)))[1])
         return compiled.memory_analysis().temp_size_in_bytes / 2**20
 
     long = temp_mib(20.0, True)  # 20,000 steps, 2,000 checkpointed samples
