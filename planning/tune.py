@@ -146,7 +146,7 @@ class Objective:
             effort=w.w_effort,
         )
         self.compile_s = 0.0
-        self._programs = {}  # (kind, input tree, input shapes) -> compiled program (:meth:`_program`)
+        self._programs = {}  # (kind, input tree, input shapes) -> compiled program (:meth:`program`)
 
     #: What :meth:`trace_key` leaves out: the exact-law judge (its own program, :mod:`planning.evaluate`),
     #: host-side bookkeeping and the compiled programs; every other attribute is a constant of the trace.
@@ -279,15 +279,20 @@ class Objective:
         return compiled
 
     def arguments(self, placements, window=None, width=None):
-        """``(kind, args)`` of a call: the program (:data:`KINDS` without ``value``) and its inputs, the
-        placements in the world's frame on the devices, the world's parameters (``width``: :meth:`parameters`)
-        and the window's ``(end, active)`` (:meth:`losses`)."""
+        """The inputs of a program: the placements in the world's frame (:mod:`planning.frame`) on the devices,
+        the world's parameters (``width``: :meth:`parameters`) and, with a ``window``, its ``(end, active)``
+        (:meth:`losses`)."""
         pl = jnp.asarray(np.asarray(placements, np.float64) - self.world.origin[:2], self.world.dtype)
         args = (parallel.shard_batch(pl, self.batch), self.parameters(width))
         if window is None:
-            return "", args
-        end, active = jnp.int32(int(window[0])), jnp.asarray(np.asarray(window[1], bool))
-        return "windowed_", (*args, end, active)
+            return args
+        return (*args, jnp.int32(int(window[0])), jnp.asarray(np.asarray(window[1], bool)))
+
+    def _call(self, what, placements, window, width):
+        """Run the program ``what`` (``value_and_grad`` or ``value``; windowed with a ``window``)."""
+        args = self.arguments(placements, window, width)
+        kind = what if window is None else f"windowed_{what}"
+        return self.program(kind, args)(*jax.tree_util.tree_leaves(args))
 
     def parameters(self, width=None):
         """The smooth world's :class:`~planning.world.WorldParams`; ``width`` (m, or ``None``: the scenario's)
@@ -311,8 +316,7 @@ class Objective:
         (:meth:`parameters`).
         """
         t0 = time.perf_counter()
-        prefix, args = self.arguments(placements, window, width)
-        (_, losses), grads = self.program(prefix + "value_and_grad", args)(*jax.tree_util.tree_leaves(args))
+        (_, losses), grads = self._call("value_and_grad", placements, window, width)
         losses, grads = np.asarray(losses, np.float64), np.asarray(grads, np.float64)
         if not self.compile_s:
             self.compile_s = time.perf_counter() - t0
@@ -320,8 +324,7 @@ class Objective:
 
     def value(self, placements, window=None, width=None):
         """Losses ``(batch,)`` (forward only); ``window`` and ``width`` as in :meth:`value_and_grad`."""
-        prefix, args = self.arguments(placements, window, width)
-        return np.asarray(self.program(prefix + "value", args)(*jax.tree_util.tree_leaves(args)), np.float64)
+        return np.asarray(self._call("value", placements, window, width), np.float64)
 
     def judge(self, placements):
         """Exact-law metrics of up to ``judge_batch`` placements (a list of dicts)."""

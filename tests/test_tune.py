@@ -34,7 +34,7 @@ def test_objective_gradient_matches_central_differences_and_its_export_the_direc
     direct = jax.jit(obj.traced("value_and_grad"))  # traced here, not exported
 
     def direct_call(p):
-        (_, losses), grads = direct(*obj.arguments(p)[1])
+        (_, losses), grads = direct(*obj.arguments(p))
         return np.asarray(losses, np.float64), np.asarray(grads, np.float64)
 
     # the exported program is the traced one: the same bits, no tolerance
@@ -124,7 +124,7 @@ def test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory():
     def temp_mib(duration, checkpoint):
         scn = _variant(EXAMPLES / "corridor_train.toml", duration=duration)
         obj = Objective(scn, 64, checkpoint=checkpoint)
-        compiled = obj.program("value_and_grad", obj.arguments(np.zeros((64, 2, 2)))[1])
+        compiled = obj.program("value_and_grad", obj.arguments(np.zeros((64, 2, 2))))
         return compiled.memory_analysis().temp_size_in_bytes / 2**20
 
     long = temp_mib(20.0, True)  # 20,000 steps, 2,000 checkpointed samples

@@ -20,8 +20,7 @@ def _short(**sim):
 
 
 def _key(obj, kind="value_and_grad", width=None):
-    _, args = obj.arguments(np.zeros((obj.batch, 2, 2)), width=width)
-    return obj.trace_key(kind, args)
+    return obj.trace_key(kind, obj.arguments(np.zeros((obj.batch, 2, 2)), width=width))
 
 
 def test_the_program_key_names_every_constant_of_the_trace():
