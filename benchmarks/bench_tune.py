@@ -35,6 +35,15 @@ every method (see :mod:`planning.tune`); adam's learning rate is 0.3 m.
 Each (scenario, method, size) runs in its own process, so ``peak_rss_mb`` is its
 own peak resident memory, compile included.
 
+A line ``{"case": "first_success", "method": "adam", "starts": 4,
+"wall_s_to_first_success_cold", "wall_s_to_first_success_warm",
+"cpu_s_to_first_success_cold", "cpu_s_to_first_success_warm", ...}`` is
+adam at 4 starts (seed 0) from the corridor's failing start, from the call of
+``tune`` to its first success, compiling included: once with the persistent
+compilation cache (:mod:`planning.cache`) in a new empty folder (cold), then
+in a second process on that folder (warm); CPU seconds are the process's
+(every thread), and ``load_average`` the machine's 1-minute load before each.
+
 A last line ``{"case": "gradient_memory", ...}`` is the peak memory of one
 gradient through 20,000 steps at 64 starts (checkpointed per sample).
 """
@@ -124,6 +133,70 @@ def _run_case(args, queue):
             }
         )
     queue.put({"rows": rows, "peak_rss_mb": _peak_mb()})
+
+
+def _first_success_case(folder, queue):
+    """adam at 4 starts from the corridor's failing start with the cache in ``folder``: wall and CPU s from
+    the call of ``tune`` to the first success."""
+    import os
+
+    from mass_net import parallel
+
+    parallel.use_host_cores()
+    import numpy as np
+
+    from planning import cache
+    from planning import tune as tune_lib
+
+    load = os.getloadavg()[0]
+    cache.enable(folder)
+    scn = scenarios()["corridor_train"]
+    scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=0.05, learning_rate=0.3))
+    first = {}
+    t0, c0 = time.perf_counter(), time.process_time()
+    objective = tune_lib.Objective(scn, 4, judge_batch=4)  # tune's own, built here to time it
+    built = time.perf_counter() - t0
+    judge_all = objective.judge_all
+
+    def stability_check(placements):  # the first success's check, after it: its CPU time is not counted
+        if not first:
+            first["cpu"] = time.process_time() - c0
+        return judge_all(placements)
+
+    objective.judge_all = stability_check
+    initial = np.asarray(STARTS["corridor_train"])
+    res = tune_lib.tune(
+        scn, method="adam", starts=4, iters=8, seed=0, initial=initial, stop_on_success=True, objective=objective
+    )
+    if res.first_success_wall_s is not None:
+        first.update(wall=built + res.first_success_wall_s, rollouts=res.first_success_rollouts)
+        first.setdefault("cpu", time.process_time() - c0)
+    queue.put({**first, "load_average": load})
+
+
+def _rounded(found, name):
+    return round(found[name], 2) if name in found else None  # None: no success
+
+
+def first_success():
+    """The ``first_success`` line: a cold process on a new cache folder, then a warm one on it."""
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix="bench-tune-cache-")
+    cold = _in_process(_first_success_case, folder)
+    warm = _in_process(_first_success_case, folder)
+    return {
+        "case": "first_success",
+        "scenario": "corridor_train",
+        "method": "adam",
+        "starts": 4,
+        "rollouts_to_first_success": warm.get("rollouts"),
+        "wall_s_to_first_success_cold": _rounded(cold, "wall"),
+        "wall_s_to_first_success_warm": _rounded(warm, "wall"),
+        "cpu_s_to_first_success_cold": _rounded(cold, "cpu"),
+        "cpu_s_to_first_success_warm": _rounded(warm, "cpu"),
+        "load_average": [cold["load_average"], warm["load_average"]],
+    }
 
 
 def _memory_case(queue):
@@ -244,7 +317,7 @@ def main():
     )
     parser.add_argument("--iters", type=int, default=8)
     parser.add_argument("--spread", type=float, default=0.05, help="m, of the starts and sampling methods")
-    parser.add_argument("--only", choices=["corridor_train", "corridor_sbend", "memory"])
+    parser.add_argument("--only", choices=["corridor_train", "corridor_sbend", "first_success", "memory"])
     parser.add_argument("--methods", default=",".join(METHODS))
     args = parser.parse_args()
     sizes = {m: list(args.starts or DEFAULT_SIZES[m]) for m in args.methods.split(",")}
@@ -255,7 +328,7 @@ def main():
         sizes[method] = [int(v) for v in values.split(",")]
     names = ["corridor_train", "corridor_sbend"] if args.only in (None,) else [args.only]
     for name in names:
-        if name == "memory":
+        if name in ("memory", "first_success"):
             continue
         lines = []
         for method in args.methods.split(","):
@@ -280,6 +353,9 @@ def main():
         summary = rollout_ratio(name, lines)
         if summary is not None:
             print(json.dumps(summary) if args.json else summary, flush=True)
+    if args.only in (None, "first_success"):
+        out = first_success()
+        print(json.dumps(out) if args.json else out, flush=True)
     if args.only in (None, "memory"):
         out = _in_process(_memory_case)
         print(json.dumps(out) if args.json else out, flush=True)
