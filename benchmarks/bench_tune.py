@@ -154,16 +154,15 @@ def _first_success_case(folder, queue):
     scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=0.05, learning_rate=0.3))
     first = {}
     t0, c0 = time.perf_counter(), time.process_time()
-    objective = tune_lib.Objective(scn, 4, judge_batch=4)  # tune's own, built here to time it
+
+    class Timed(tune_lib.Objective):
+        def judge_all(self, placements):  # the first success's stability check, after it: not counted
+            if not first:
+                first["cpu"] = time.process_time() - c0
+            return super().judge_all(placements)
+
+    objective = Timed(scn, 4, judge_batch=4)  # tune's own, built here to time it
     built = time.perf_counter() - t0
-    judge_all = objective.judge_all
-
-    def stability_check(placements):  # the first success's check, after it: its CPU time is not counted
-        if not first:
-            first["cpu"] = time.process_time() - c0
-        return judge_all(placements)
-
-    objective.judge_all = stability_check
     initial = np.asarray(STARTS["corridor_train"])
     res = tune_lib.tune(
         scn, method="adam", starts=4, iters=8, seed=0, initial=initial, stop_on_success=True, objective=objective
