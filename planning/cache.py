@@ -22,6 +22,10 @@ code and JAX's version). A later process with the same world loads it
 instead of tracing the rollout again, so a warm start pays only loading:
 the corridor's evaluator 0.2 s instead of 1 s. Every run, warm or cold,
 executes the deserialized program, so a cache hit cannot change a bit.
+The tuning objective's programs (:class:`planning.tune.Objective`: its loss
+and its gradient) are kept alike, keyed by :func:`key_text` of every constant
+their trace closes over: a warm ``tune`` loads its gradient program instead
+of tracing it (2.5-3 CPU s of the corridor's first success).
 """
 
 from __future__ import annotations
