@@ -21,7 +21,25 @@ gesture), then sends its reading at ``k + 1``. A force that skips samples
 the last force, as a device's zero-order hold would; a stale force is
 dropped. Faults for tests: ``drop`` (positions never sent), ``swap`` (sent
 after the next one), ``die`` (silent from that sample on, no bye: a dead
-device). Its record, the hand's side of the port (``handle``, ``intended``,
+device).
+
+One sample ahead. The device applies a force one sample late (its
+computation delay, ``Device.delay``, 1 on every device built here): sample
+``k``'s force only enters the delay line during period ``k``, and the period
+is driven by sample ``k - 1``'s. So period ``k`` is integrated, in one
+compiled call, as soon as force ``k - 1`` is in, before force ``k`` comes
+(with a zero command in the line's last slot, set from force ``k`` at the
+next call; :func:`ahead_step`); when force ``k`` comes the reading of
+``k + 1`` is already there and goes out at once, and only then is period
+``k + 1`` integrated, in the period's slack. No JAX call is between a force
+and its reply: the call (its dispatch, 100-300 us on the loaded machine, a
+few ms at times) used to be, and its late replies were 6 to 10 of the loop's
+deadline misses in 10 s. The computation is the same one (the same
+operations on the same values, in the same order), so a run stays the
+offline co-simulation. A device without delay (``delay = 0``) cannot be run
+ahead: its period needs its own force, integrated when it comes.
+
+Its record, the hand's side of the port (``handle``, ``intended``,
 ``felt_force``, ``actuator_force``, ``energy``: what the hand put in), is
 written when it stops.
 
@@ -47,7 +65,7 @@ from haptics import live_protocol as proto
 from haptics.live import realtime, synchronous_dispatch
 from mass_net.files import write_atomic
 
-__all__ = ["RECORD", "SIM_PRIORITY", "main", "sample_function"]
+__all__ = ["RECORD", "SIM_PRIORITY", "ahead_step", "main", "sample_function"]
 
 #: the simulated device's real-time priority: below the loop's (:data:`haptics.live.REALTIME_PRIORITY`), so
 #: on two busy cores the loop's tick preempts the device's sample rather than waiting behind it
@@ -83,8 +101,23 @@ def sample_function(device, hand, dtype):
 RECORD = (("reading", "n"), ("handle", "n"), ("felt_force", "n"), ("actuator_force", "n"), ("energy", 1))
 
 
-def _flat_step(one):
-    def step(state, energy, force, g0, g1):
+def ahead_step(device, hand, dtype):
+    """``f(state, energy, previous, force, g0, g1) -> (state, energy, flat)``: one sample, the delay line's last slot
+    set first.
+
+    The slot (sample ``k - 1``'s command, a placeholder until its force came)
+    becomes the command of ``previous`` (N, handle), then sample ``k`` runs
+    (:func:`sample_function`) with ``force``: zero when it is integrated ahead
+    (its command is the new placeholder), the force itself on a device without
+    delay (no line: ``previous`` is unused). ``flat``: the sample's
+    :data:`RECORD`, its first ``n_dof`` values the reading at ``k + 1``.
+    """
+    one = sample_function(device, hand, dtype)
+
+    def step(state, energy, previous, force, g0, g1):
+        if device.delay:
+            previous = device_lib.command_current(device, previous)
+            state = state.replace(pending=state.pending.at[-1].set(previous))
         state, energy, reading, out = one(state, energy, force, g0, g1)
         out = dict(out, reading=reading)
         return state, energy, jnp.concatenate([jnp.ravel(out[name]) for name, _ in RECORD])
@@ -100,30 +133,39 @@ class _Sim:
         self.faults = config.get("faults", {})
         self.trace_path = config.get("trace")
         self.host_timeout = float(config.get("host_timeout", 2.0))
-        self.step = jax.jit(_flat_step(sample_function(self.device, config["hand"], self.dtype)))
+        self.step = jax.jit(ahead_step(self.device, config["hand"], self.dtype))
+        self.zero = np.zeros(self.device.n_modules, self.dtype)
         self.state = device_lib.init_state(self.device, self.gesture[0], self.dtype)
         self.energy = jnp.zeros((), self.dtype)
-        self.force = np.zeros(self.device.n_modules, self.dtype)
-        self.k = 0  # the next sample to integrate
+        self.force = self.zero
+        self.k = 0  # the sample whose force is awaited
         self.records, self.forces = [], []
         self.held_forces = self.stale_forces = 0
         # compile now, before the port is announced, so the loop never waits for it; the first calls of a
         # compiled program allocate, so a few are made (on the initial state, their results dropped)
         state, energy = self.state, self.energy
         for _ in range(3):
-            state, energy, flat = self.step(state, energy, self.force, self.gesture[0], self.gesture[0])
+            state, energy, flat = self.step(state, energy, self.zero, self.zero, self.gesture[0], self.gesture[0])
             np.asarray(flat)
+        # sample 0 ahead: its delay line holds the initial (zero) command, which the zero `previous` keeps
+        self.flat = self.advance(self.zero) if self.device.delay else None
 
     def g(self, k):
         return self.gesture[min(k, len(self.gesture) - 1)]
 
-    def integrate(self, force):
+    def advance(self, previous, force=None):
+        """Integrate sample ``self.k`` after ``previous`` (sample ``k - 1``'s force; ``force``: without delay)."""
         k = self.k
-        self.state, self.energy, flat = self.step(self.state, self.energy, force, self.g(k), self.g(k + 1))
-        flat = np.asarray(flat)
+        force = self.zero if force is None else force
+        self.state, self.energy, flat = self.step(self.state, self.energy, previous, force, self.g(k), self.g(k + 1))
+        return np.asarray(flat)
+
+    def take(self, force):
+        """Sample ``k``'s force came: its record kept, ``k`` moves on; the reading at the new ``k``."""
+        flat = self.flat if self.device.delay else self.advance(self.zero, force)
         self.records.append(flat)
         self.forces.append(force)
-        self.k = k + 1
+        self.k += 1
         return flat[: self.device.n_modules]
 
     def write(self):
@@ -179,13 +221,16 @@ class _Sim:
                 continue
             while self.k < seq:  # samples the host skipped: the last force is held
                 self.held_forces += 1
-                self.integrate(self.force)
+                self.take(self.force)
+                self.flat = self.advance(self.force) if self.device.delay else None
             self.force = values.astype(self.dtype)
-            reading = self.integrate(self.force)
+            reading = self.take(self.force)
             k = self.k
             if die is not None and k >= die:
                 return
             sender.send(k, proto.pack(proto.POSITION, k, k * self.device.period, reading))
+            if self.device.delay:  # the next sample, in the period's slack: the reply has gone
+                self.flat = self.advance(self.force)
 
 
 def main(argv=None) -> int:

@@ -265,3 +265,26 @@ def test_the_split_coupling_is_the_teleoperation_renderer_without_lag_and_the_sa
     split = SplitCoupling(tele, 5)
     r, v, a = np.float32([1e-3, -2e-3]), np.float32([0.01, 0.02]), np.float32([0.3, -0.1])
     np.testing.assert_allclose(split.handle_force(r, v, a, xp=np), np.asarray(split.handle_force(r, v, a)), atol=1e-7)
+
+
+def test_the_sim_device_run_one_sample_ahead_is_the_sample_by_sample_plant():
+    from haptics import operator
+    from haptics.live_sim import ahead_step, sample_function
+
+    # sim:// integrates sample k before force k comes (the device's one sample of delay: force k only enters
+    # the delay line), the line's last slot set from force k at the next call; the same float32 operations
+    # on the same values as one sample a call with its own force, so equal to the last bit (measured: 0)
+    dev, hand, n = device.stick_2d(), operator.Hand(), 200
+    forces = np.random.default_rng(0).normal(0.0, 2.0, (n, 2)).astype(np.float32)
+    g = (1e-3 * np.sin(0.02 * np.arange(n + 1)[:, None] + np.array([0.0, 1.0]))).astype(np.float32)
+    one, ahead = jax.jit(sample_function(dev, hand, jnp.float32)), jax.jit(ahead_step(dev, hand, jnp.float32))
+    s1 = s2 = device.init_state(dev, g[0], jnp.float32)
+    e1 = e2 = jnp.zeros((), jnp.float32)
+    zero = previous = np.zeros(2, np.float32)
+    for k in range(n):
+        s1, e1, reading, out = one(s1, e1, forces[k], g[k], g[k + 1])
+        s2, e2, flat = ahead(s2, e2, previous, zero, g[k], g[k + 1])
+        flat, previous = np.asarray(flat), forces[k]
+        want = np.concatenate([reading, out["handle"], out["felt_force"], out["actuator_force"], [e1]])
+        np.testing.assert_array_equal(flat, want)
+    assert np.abs(np.asarray(s1.position)).max() > 1e-4  # the forces moved the handle: something was compared
