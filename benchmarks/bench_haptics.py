@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -192,19 +193,21 @@ def dispatch_case(calls=3000):
     }
 
 
-def live_case(seconds=10.0):
-    """``physplan haptics live --device sim://`` for ``seconds`` at 1 kHz on the corridor: its loop figures."""
+def live_case(seconds=10.0, timing=""):
+    """``physplan haptics live --device sim:// --timing TIMING`` for ``seconds`` at 1 kHz on the corridor."""
     import subprocess
     import tempfile
 
     with tempfile.TemporaryDirectory() as folder:
         cmd = [sys.executable, "-m", "planning", "haptics", "live", str(ROOT / "examples" / "corridor_train.toml")]
-        cmd += ["--device", "sim://", "--seconds", str(seconds), "--out", folder]
+        cmd += ["--device", "sim://", "--seconds", str(seconds), "--out", folder, "--timing", timing]
+        load = os.getloadavg()
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode != 0:
             raise RuntimeError(f"physplan haptics live failed: {proc.stderr}")
         stats = json.loads((Path(folder) / "live.json").read_text())["live"]
-    row = {"case": "live", "rate_hz": stats["rate_hz"], "seconds": seconds}
+    row = {"case": "live", "rate_hz": stats["rate_hz"], "seconds": seconds, "timing": timing or "default"}
+    row["load_1_5_15"] = [round(x, 2) for x in load]
     keys = (
         "loop_jitter_p99_us",
         "deadline_miss_fraction",
@@ -230,8 +233,81 @@ def live_case(seconds=10.0):
         "world_lag",
         "world_block_p99_us",
         "world_late_ticks",
+        "device_held_forces",
+        "loop_cpus",
+        "loop_timer_slack_ns",
+        "loop_mlock",
     )
     row.update({k: round(stats[k], 4) if isinstance(stats[k], float) else stats[k] for k in keys})
+    return row
+
+
+def _bare_loop(cpu, t0, n, spin, path):
+    """One ``SCHED_FIFO`` 1 ms loop with no work on CPU ``cpu``, waiting as the live loop waits; its lateness saved."""
+    import gc
+    import select
+    import socket
+
+    os.sched_setaffinity(0, {cpu})
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except OSError:
+        pass
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    late = np.zeros(n)
+    gc.disable()
+    for k in range(n):
+        due = t0 + k * 1e-3
+        while True:
+            left = due - time.perf_counter()
+            if left <= 0:
+                break
+            if left > spin:
+                select.select([sock], [], [], left - spin)
+        late[k] = time.perf_counter() - due
+    np.save(path, late)
+
+
+def wakeup_case(seconds=10.0, spin=3e-4):
+    """What the machine allows a real-time loop: one bare ``SCHED_FIFO`` 1 ms loop on each of two CPUs at once.
+
+    A late tick on one CPU (woken over half a period late) counts as *both* when the other CPU's loop was late
+    too during it (over 0.2 ms, at a tick due within the late one): the machine was frozen whole (the
+    hypervisor ran neither CPU), else the one CPU was not run (the hypervisor took that one, or its kernel
+    did not let the loop in: this kernel is built without preemption, ``Dynamic Preempt: none``).
+    """
+    import multiprocessing
+    import tempfile
+
+    from haptics.live import StealClock
+
+    cpus = sorted(os.sched_getaffinity(0))[:2]
+    n = int(seconds * 1000)
+    clock = StealClock()
+    with tempfile.TemporaryDirectory() as folder:
+        paths = [str(Path(folder) / f"cpu{c}.npy") for c in cpus]
+        t0 = time.perf_counter() + 0.5
+        steal0 = clock.read()
+        ctx = multiprocessing.get_context("fork")  # before this process's first computation: no JAX thread yet
+        procs = [ctx.Process(target=_bare_loop, args=(c, t0, n, spin, p)) for c, p in zip(cpus, paths, strict=True)]
+        for proc in procs:
+            proc.start()
+        for proc in procs:
+            proc.join()
+        steal_ms = 1e3 * (clock.read() - steal0)
+        late = [np.load(p) for p in paths]
+    clock.close()
+    row = {"case": "wakeup", "seconds": seconds, "spin_us": 1e6 * spin, "cpus": cpus, "steal_ms": steal_ms}
+    row["load_1_5_15"] = [round(x, 2) for x in os.getloadavg()]
+    for i, cpu in enumerate(cpus):
+        mine, other = late[i], late[1 - i] if len(late) > 1 else np.zeros_like(late[0])
+        ticks = np.flatnonzero(mine > 5e-4)
+        both = sum(bool(np.any(other[k : k + 1 + int(mine[k] / 1e-3)] > 2e-4)) for k in ticks)
+        row[f"cpu{cpu}_late_ticks"] = int(ticks.size)
+        row[f"cpu{cpu}_late_both_cpus"] = int(both)
+        row[f"cpu{cpu}_over_1ms"] = int(np.count_nonzero(mine > 1e-3))
+        row[f"cpu{cpu}_jitter_p99_us"] = round(float(np.percentile(mine, 99) * 1e6), 1)
+        row[f"cpu{cpu}_jitter_max_us"] = round(float(mine.max() * 1e6), 1)
     return row
 
 
@@ -244,21 +320,59 @@ def _in_subprocess(case):
     return [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
 
 
+def _variants(seconds, variants, rounds, emit):
+    """The live case for each timing variant, ``rounds`` times, in turn (reversed every other round), so that the
+    variants meet the same loads; each run's row ``emit``-ted as it comes, then a summary row per variant."""
+    names = [v.strip() for v in variants.split(";") if v.strip()] or ["default"]
+    runs = {name: [] for name in names}
+    rows = []
+    for r in range(max(1, rounds)):
+        for name in names if r % 2 == 0 else names[::-1]:
+            row = dict(live_case(seconds, "" if name == "default" else name), round=r)
+            runs[name].append(row)
+            rows.append(row)
+            emit(row)
+    if len(rows) > 1:
+        causes = ("loop", "device", "scheduling", "world")
+        for name, done in runs.items():
+            fractions = [x["deadline_miss_fraction"] for x in done]
+            summary = {"case": "live_summary", "timing": name, "runs": len(done)}
+            summary["deadline_miss_fraction_median"] = statistics.median(fractions)
+            summary["deadline_miss_fractions"] = fractions
+            for c in causes:
+                summary[f"deadline_misses_by_{c}"] = [x[f"deadline_misses_by_{c}"] for x in done]
+            summary["deadline_misses_stolen"] = [x["deadline_misses_stolen"] for x in done]
+            summary["steal_ms"] = [x["steal_ms"] for x in done]
+            summary["loop_jitter_p99_us"] = [x["loop_jitter_p99_us"] for x in done]
+            summary["load_1"] = [x["load_1_5_15"][0] for x in done]
+            emit(summary)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true", help="JSON lines only")
     p.add_argument("--repeats", type=int, default=5, help="runs per case (median)")
     p.add_argument("--sim-seconds", type=float, default=10.0, help="simulated seconds of the plant cases")
-    p.add_argument("--only", choices=("plant", "teleop", "dispatch", "live"), help="one case")
+    p.add_argument("--only", choices=("plant", "teleop", "dispatch", "live", "wakeup"), help="one case")
     p.add_argument("--live-seconds", type=float, default=10.0, help="seconds of the live case (default 10)")
+    p.add_argument(
+        "--variants",
+        default="",
+        metavar="A;B;..",
+        help="the live case under each of these --timing knobs in turn, 'default' for none (with --only live)",
+    )
+    p.add_argument("--rounds", type=int, default=1, help="with --variants: rounds of all of them, in turn")
     args = p.parse_args(argv)
     if args.only == "dispatch":
         from haptics import live as live_lib
 
         live_lib.synchronous_dispatch()  # this process's first computation is still to come
         rows = [dispatch_case()]
+    elif args.only == "wakeup":
+        rows = [wakeup_case(args.live_seconds) for _ in range(max(1, args.rounds))]
     elif args.only == "live":
-        rows = [live_case(args.live_seconds)]
+        rows = []
+        _variants(args.live_seconds, args.variants, args.rounds, lambda row: _show(row, args.json))
     else:
         rows = []
         if args.only in (None, "plant"):
@@ -268,30 +382,53 @@ def main(argv=None):
         if args.only is None:
             rows += _in_subprocess("dispatch") + [live_case(args.live_seconds)]
     for row in rows:
-        if args.json:
-            print(json.dumps(row), flush=True)
-        elif row["case"] == "dispatch":
-            print(
-                f"dispatch: the world one sample a call {row['call_p50_us']} us (p99 {row['call_p99_us']}), "
-                f"{row['block_per_sample_us']} us a sample in blocks of {row['block']}; the device loop's step "
-                f"{row['device_step_p50_us']} us (p99 {row['device_step_p99_us']})",
-                flush=True,
+        _show(row, args.json)
+
+
+def _show(row, as_json):
+    """Print one row: a JSON line, or a sentence."""
+    if as_json:
+        print(json.dumps(row), flush=True)
+    elif row["case"] == "dispatch":
+        print(
+            f"dispatch: the world one sample a call {row['call_p50_us']} us (p99 {row['call_p99_us']}), "
+            f"{row['block_per_sample_us']} us a sample in blocks of {row['block']}; the device loop's step "
+            f"{row['device_step_p50_us']} us (p99 {row['device_step_p99_us']})",
+            flush=True,
+        )
+    elif row["case"] == "wakeup":
+        print(
+            "wakeup: bare real-time loops, "
+            + ", ".join(
+                f"CPU {c}: {row[f'cpu{c}_late_ticks']} ticks late ({row[f'cpu{c}_late_both_cpus']} with the "
+                f"other CPU late too), jitter max {row[f'cpu{c}_jitter_max_us']:.0f} us"
+                for c in row["cpus"]
             )
-        elif row["case"] == "live":
-            print(
-                f"live sim:// {row['seconds']} s at {row['rate_hz']:.0f} Hz: "
-                f"jitter p99 {row['loop_jitter_p99_us']} us, "
-                f"misses {100 * row['deadline_miss_fraction']:.3f} % ({row['deadline_misses_by_loop']} by the loop, "
-                f"{row['deadline_misses_stolen']} during the hypervisor's steal), "
-                f"world {row['world_realtime_factor']}x real time",
-                flush=True,
-            )
-        else:
-            print(
-                f"{row['case']:16s} {row['haptic_rate_hz']:8.0f} Hz  {row['sim_seconds']:6.1f} s simulated in "
-                f"{row['wall_s']:.3f} s: {row['realtime_factor']:.1f}x real time (compile {row['compile_s']} s)",
-                flush=True,
-            )
+            + f"; steal {row['steal_ms']:.0f} ms",
+            flush=True,
+        )
+    elif row["case"] == "live_summary":
+        print(
+            f"live {row['timing']}: misses median {100 * row['deadline_miss_fraction_median']:.3f} % of "
+            f"{row['runs']} runs (by scheduling {row['deadline_misses_by_scheduling']}, stolen "
+            f"{row['deadline_misses_stolen']})",
+            flush=True,
+        )
+    elif row["case"] == "live":
+        print(
+            f"live sim:// ({row['timing']}) {row['seconds']} s at {row['rate_hz']:.0f} Hz: "
+            f"jitter p99 {row['loop_jitter_p99_us']} us, "
+            f"misses {100 * row['deadline_miss_fraction']:.3f} % ({row['deadline_misses_by_loop']} by the loop, "
+            f"{row['deadline_misses_stolen']} during the hypervisor's steal), "
+            f"world {row['world_realtime_factor']}x real time",
+            flush=True,
+        )
+    else:
+        print(
+            f"{row['case']:16s} {row['haptic_rate_hz']:8.0f} Hz  {row['sim_seconds']:6.1f} s simulated in "
+            f"{row['wall_s']:.3f} s: {row['realtime_factor']:.1f}x real time (compile {row['compile_s']} s)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ in the protocol of :mod:`haptics.live_protocol`. ``CONFIG`` is a pickle
 :class:`~haptics.operator.Hand`), ``gesture`` (``(n + 1, n_dof)`` intended
 handle positions at the samples, m; held at its last beyond),
 ``dtype``, ``faults`` (of the ``sim://`` URI), ``trace`` (the ``.npz`` path
-its own record goes to) and ``host_timeout`` (s of silence from the host
-after which it stops).
+its own record goes to), ``host_timeout`` (s of silence from the host
+after which it stops) and ``timing`` (a :class:`~haptics.live_timing.Timing`,
+applied as a helper's once compiled).
 
 It is the device of the synchronous co-simulation
 (:func:`haptics.coupling.cosimulate`) cut at the controller: it binds a free
@@ -63,6 +64,7 @@ import numpy as np
 from haptics import device as device_lib
 from haptics import live_protocol as proto
 from haptics.live import realtime, synchronous_dispatch
+from haptics.live_timing import Timing
 from mass_net.files import write_atomic
 
 __all__ = ["RECORD", "SIM_PRIORITY", "ahead_step", "main", "sample_function"]
@@ -243,6 +245,7 @@ def main(argv=None) -> int:
     sock.bind(("127.0.0.1", 0))
     print(f"PORT {sock.getsockname()[1]}", flush=True)
     try:
+        config.get("timing", Timing()).apply(loop=False)
         gc.disable()  # no collection pause in the middle of a sample
         with realtime(SIM_PRIORITY):
             sim.serve(sock)

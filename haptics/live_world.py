@@ -63,11 +63,12 @@ class WorldAhead:
       config: the world's description (pickled for it); ``folder``, ``n``, ``n_dof``, ``dtype``, ``block``
         and ``pipe`` are added.
       n: samples; n_dof: values per reading; dtype: of readings and anchors; block: samples per compiled call.
+      env: the process's environment (``None``: this one's).
 
     Start it early (it builds and compiles for seconds), do other work, then :meth:`wait_ready`.
     """
 
-    def __init__(self, module: str, config: dict, *, n: int, n_dof: int, dtype, block: int):
+    def __init__(self, module: str, config: dict, *, n: int, n_dof: int, dtype, block: int, env=None):
         shm = "/dev/shm" if os.path.isdir("/dev/shm") else None
         self.folder = tempfile.TemporaryDirectory(prefix="physplan-world-", dir=shm)
         folder = Path(self.folder.name)
@@ -85,6 +86,7 @@ class WorldAhead:
             stderr=subprocess.PIPE,
             text=True,
             pass_fds=(read_end,),
+            env=env,
         )
         os.close(read_end)
 

@@ -292,6 +292,12 @@ def cmd_live(args):
                 ) from None
     if not args.speed > 0:
         raise BadInput(f"--speed must be > 0, got {args.speed}")
+    from haptics.live_timing import Timing, TimingError
+
+    try:
+        timing = Timing.parse(args.timing)
+    except TimingError as err:
+        raise BadInput(str(err)) from None
     world = make_world(scn, path, memory_budget(args))
     device = config.device if args.rate == config.device.haptic_rate else config.device.with_rate(args.rate)
     config = dataclasses.replace(config, device=device)
@@ -311,6 +317,7 @@ def cmd_live(args):
             passivity=not args.no_passivity,
             dead_after=args.dead_after,
             local_port=args.local_port,
+            timing=timing,
         )
     except (proto.URIError, live_lib.LinkError) as err:
         raise BadInput(f"--device {err}") from None
@@ -460,6 +467,12 @@ def add_parser(sub):
     lv.add_argument("--dead-after", type=float, default=0.05, metavar="S", help="device silence that stops (0.05)")
     lv.add_argument("--local-port", type=int, default=0, metavar="PORT", help="UDP port to receive on (0: any)")
     lv.add_argument("--out", default="live", metavar="DIR", help="output folder (default ./live)")
+    lv.add_argument(
+        "--timing",
+        default="",
+        metavar="KNOBS",
+        help="timing knobs, e.g. spin=1e-4,slack=1,pin,xla1,mlock (haptics.live_timing; default: none)",
+    )
     add_memory_option(lv)
     lv.set_defaults(func=cmd_live)
     tg = hsub.add_parser("tune-gains", help="coupling gains by gradient, transparent and passive")

@@ -25,6 +25,7 @@ record; with a real device it is what the host sees: the readings as
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import subprocess
@@ -44,6 +45,7 @@ from haptics import live_protocol as proto
 from haptics import live_world
 from haptics.live_coupling import SplitCoupling
 from haptics.live_passivity import PassivityController
+from haptics.live_timing import Timing
 from planning.teleop import TeleopResult, WorldEnvironment
 
 __all__ = ["SIM_HOLD", "WORLD_BLOCK", "WORLD_LAG", "DeviceSide", "LiveWorld", "live", "main", "offline", "sim_gesture"]
@@ -205,7 +207,7 @@ def offline(lw: LiveWorld, samples, hand):
 class _SimDevice:
     """The ``sim://`` device process (:mod:`haptics.live_sim`) and its files."""
 
-    def __init__(self, lw, uri, samples, hand, startup_timeout):
+    def __init__(self, lw, uri, samples, hand, startup_timeout, timing):
         self.folder = tempfile.TemporaryDirectory(prefix="physplan-sim-")
         folder = Path(self.folder.name)
         self.trace_path = folder / "device.npz"
@@ -217,6 +219,7 @@ class _SimDevice:
             "faults": uri.faults,
             "trace": str(self.trace_path),
             "host_timeout": 10.0,  # the host is its parent, and stops it; a loaded machine may stall it for long
+            "timing": timing,
         }
         with open(folder / "config.pkl", "wb") as f:
             pickle.dump(config, f)
@@ -225,7 +228,7 @@ class _SimDevice:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env=dict(os.environ, JAX_PLATFORMS="cpu"),
+            env=timing.helper_env(dict(os.environ, JAX_PLATFORMS="cpu")),
         )
         self.port = None
         end = time.perf_counter() + startup_timeout
@@ -276,7 +279,7 @@ def _hand_side(device_trace, loop, split, n):
     return out
 
 
-def _world_config(lw: LiveWorld):
+def _world_config(lw: LiveWorld, timing):
     """What the world's process rebuilds the world from (its scenario, built with :func:`build_world`'s defaults)."""
     return {
         "scenario": lw.world.scenario,
@@ -287,22 +290,29 @@ def _world_config(lw: LiveWorld):
         "x64": bool(jax.config.jax_enable_x64),
         # the host's persistent compilation cache (planning.cache), if on: a later run skips the world's compile
         "cache_dir": jax.config.jax_compilation_cache_dir if jax.config.jax_enable_compilation_cache else None,
+        "timing": timing,
     }
 
 
-def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block):
+def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block, timing):
     """Start the world ahead and the device (``sim://``), greet it, run the loop.
 
-    Returns ``(loop, wall s, real-time granted, device trace, world record)``.
+    Returns ``(loop, wall s, real-time granted, the timing knobs granted, device trace, world record)``.
     """
     device = lw.device
     ahead = live_world.WorldAhead(
-        "planning.live", _world_config(lw), n=n, n_dof=device.n_modules, dtype=lw.dtype, block=block
+        "planning.live",
+        _world_config(lw, timing),
+        n=n,
+        n_dof=device.n_modules,
+        dtype=lw.dtype,
+        block=block,
+        env=timing.helper_env(dict(os.environ)),
     )
     sim = None
     try:
         if samples is not None:
-            sim = _SimDevice(lw, uri, samples, hand, startup_timeout=120.0)
+            sim = _SimDevice(lw, uri, samples, hand, startup_timeout=120.0, timing=timing)
             host, port = "127.0.0.1", sim.port
         else:
             host, port = uri.host, uri.port
@@ -313,6 +323,7 @@ def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_
             first, _ = link.hello(device.haptic_rate, connect_timeout if sim is None else 30.0)
             ahead.begin(first)  # the world takes its initial state before the clock starts (the device waits)
             side = DeviceSide(lw, ahead, first)
+            knobs = timing.apply(loop=True)
             with live_lib.realtime() as granted:
                 t0 = time.perf_counter()
                 loop = live_lib.run(
@@ -326,6 +337,7 @@ def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_
                     dead_after=dead_after,
                     hold_after=min(SIM_HOLD * device.period, 0.5 * dead_after) if sim else 0.5 * device.period,
                     ready=side.ready,
+                    spin=timing.spin,
                 )
                 wall = time.perf_counter() - t0
         finally:
@@ -336,7 +348,7 @@ def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_
         ahead.stop()
         if sim is not None:
             sim.stop()
-    return loop, wall, granted, device_trace, record
+    return loop, wall, granted, knobs, device_trace, record
 
 
 def live(
@@ -356,6 +368,7 @@ def live(
     record_every=10,
     lag=WORLD_LAG,
     block=WORLD_BLOCK,
+    timing=None,
 ):
     """Run the live loop against ``device_uri`` for ``seconds``: ``(TeleopResult, loop stats, loop result)``.
 
@@ -363,8 +376,10 @@ def live(
     ``hand`` are the simulated operator of ``sim://``. The world is stepped
     by a process of its own (:mod:`haptics.live_world`), rebuilt there from
     ``world.scenario``, in blocks of ``block`` samples, its anchor ``lag``
-    samples behind the device's force. The result's summary gains the loop's
-    figures under ``live`` (:meth:`haptics.live.LoopResult.stats`).
+    samples behind the device's force. ``timing``: the processes' timing
+    knobs (:class:`~haptics.live_timing.Timing`, ``None``: its defaults). The
+    result's summary gains the loop's figures under ``live``
+    (:meth:`haptics.live.LoopResult.stats`).
 
     Raises:
       haptics.live_protocol.URIError: a bad URI.
@@ -382,8 +397,9 @@ def live(
         if gesture is None:
             raise ValueError("sim:// needs the simulated operator's gesture")
         samples = sim_gesture(gesture, device, seconds)
-    loop, wall, granted, device_trace, record = _run(
-        lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block
+    timing = Timing() if timing is None else timing
+    loop, wall, granted, knobs, device_trace, record = _run(
+        lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block, timing
     )
     if loop.n_done == 0:
         raise live_lib.LinkError(f"{device_uri}: the device stopped before the first sample: {loop.stopped}")
@@ -417,6 +433,10 @@ def live(
         passivity_control=bool(passivity),
         realtime_priority=bool(granted),
         world_realtime_priority=bool(record["realtime"]),
+        timing=dataclasses.asdict(timing),
+        loop_cpus=knobs["cpus"],
+        loop_timer_slack_ns=knobs["timer_slack_ns"],
+        loop_mlock=knobs["mlock"],
         world_block=int(block),
         world_lag=int(lag),
         lag_passivity_margin=float(np.min(lw.split.lag_margin())),
@@ -494,6 +514,7 @@ def main(argv=None) -> int:
     compile_s = time.perf_counter() - t0
     print("READY", flush=True)
     gc.disable()  # no collection pause in the middle of a block
+    config["timing"].apply(loop=False)
     with live_lib.realtime(live_world.WORLD_PRIORITY) as granted:
         state, outs, block_s = _serve(lw, feed, block_fn)
     leaves = {f"state_{i}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))}

@@ -288,3 +288,16 @@ def test_the_sim_device_run_one_sample_ahead_is_the_sample_by_sample_plant():
         want = np.concatenate([reading, out["handle"], out["felt_force"], out["actuator_force"], [e1]])
         np.testing.assert_array_equal(flat, want)
     assert np.abs(np.asarray(s1.position)).max() > 1e-4  # the forces moved the handle: something was compared
+
+
+def test_timing_knobs_parse_and_a_bad_one_exits_2(capsys):
+    from haptics.live_timing import Timing
+
+    t = Timing.parse("spin=1e-4, slack=1,pin,xla1,mlock")
+    assert (t.spin, t.timer_slack_ns, t.pin, t.xla_threads, t.mlock) == (1e-4, 1, True, True, True)
+    assert Timing.parse("") == Timing()
+    assert "intra_op_parallelism_threads=1" in t.helper_env({"XLA_FLAGS": "--a"})["XLA_FLAGS"]
+    assert Timing().helper_env({}) == {}
+    for bad, message in (("turbo", "unknown knob"), ("spin=2", "spin is 0..1 s"), ("slack=0", ">= 1 ns")):
+        assert cli.main(["haptics", "live", "--device", "sim://", "--timing", bad]) == 2
+        assert message in capsys.readouterr().err
