@@ -266,28 +266,36 @@ class LoopResult:
         for its reading; *the world* when it waited more than half a period for the world ahead; else *the
         loop* (its step overran the period).
         """
-        late = self.latency > self.period
         causes = [0, 0, 0, 0, 0]
-        cause = 0
-        steal = np.concatenate([[self.steal_before], self.steal])
-        for k in np.flatnonzero(late):
-            if k == 0 or not late[k - 1]:
-                end = k
-                while end + 1 < late.size and late[end + 1]:
-                    end += 1
-                after = steal[min(end + 1 + settle, steal.size - 1)]
-                if after > steal[k]:  # steal[k]: after tick k - 1
-                    cause = 4
-                elif self.wake_late[k] > 0.5 * self.period:
-                    cause = 2
-                elif self.waited[k] > 0.5 * self.period:
-                    cause = 1
-                elif self.world_wait[k] > 0.5 * self.period:
-                    cause = 3
-                else:
-                    cause = 0
-            causes[cause] += 1
+        for _, length, cause in self.miss_runs(settle):
+            causes[cause] += length
         return tuple(causes)
+
+    def miss_runs(self, settle: int = 10):
+        """``[(first tick, misses, cause)]``: the runs of consecutive misses, their causes numbered as
+        :meth:`miss_causes` orders them (0 the loop, 1 the device, 2 scheduling, 3 the world, 4 stolen)."""
+        late = self.latency > self.period
+        steal = np.concatenate([[self.steal_before], self.steal])
+        runs = []
+        for k in np.flatnonzero(late):
+            if k > 0 and late[k - 1]:
+                continue
+            end = k
+            while end + 1 < late.size and late[end + 1]:
+                end += 1
+            after = steal[min(end + 1 + settle, steal.size - 1)]
+            if after > steal[k]:  # steal[k]: after tick k - 1
+                cause = 4
+            elif self.wake_late[k] > 0.5 * self.period:
+                cause = 2
+            elif self.waited[k] > 0.5 * self.period:
+                cause = 1
+            elif self.world_wait[k] > 0.5 * self.period:
+                cause = 3
+            else:
+                cause = 0
+            runs.append((int(k), int(end - k + 1), cause))
+        return runs
 
     def stats(self) -> dict:
         """The loop's figures (JSON-ready): misses, counts, jitter and latency percentiles (us), real-time factor."""

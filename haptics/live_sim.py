@@ -42,7 +42,9 @@ ahead: its period needs its own force, integrated when it comes.
 
 Its record, the hand's side of the port (``handle``, ``intended``,
 ``felt_force``, ``actuator_force``, ``energy``: what the hand put in), is
-written when it stops.
+written when it stops, with its ``times`` per sample ``k`` (``perf_counter`` s, the
+host's clock too): force ``k`` received, reading ``k + 1`` sent, sample ``k + 1``
+integrated (the miss causes of :func:`planning.live.live` read them).
 
 ``stick://`` (a position-only stick, a gamepad's axes) is not provided:
 :func:`haptics.live_protocol.parse_uri` only reports whether the machine has
@@ -56,6 +58,7 @@ import io
 import pickle
 import socket
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -142,6 +145,8 @@ class _Sim:
         self.force = self.zero
         self.k = 0  # the sample whose force is awaited
         self.records, self.forces = [], []
+        # per sample k (perf_counter s): force k received, reading k + 1 sent, sample k + 1 integrated ahead
+        self.times = np.full((len(self.gesture) + 1, 3), np.nan)
         self.held_forces = self.stale_forces = 0
         # compile now, before the port is announced, so the loop never waits for it; the first calls of a
         # compiled program allocate, so a few are made (on the initial state, their results dropped)
@@ -183,6 +188,7 @@ class _Sim:
         arrays["intended"] = np.asarray([self.g(k + 1) for k in range(n)], self.dtype).reshape(n, d)
         arrays["force"] = np.asarray(self.forces, self.dtype).reshape(n, d)
         buf = io.BytesIO()
+        arrays["times"] = self.times[:n]
         np.savez(buf, counts=np.array([self.held_forces, self.stale_forces]), **arrays)
         write_atomic(self.trace_path, buf.getvalue())
 
@@ -221,6 +227,7 @@ class _Sim:
             if seq < self.k:
                 self.stale_forces += 1
                 continue
+            received = time.perf_counter()
             while self.k < seq:  # samples the host skipped: the last force is held
                 self.held_forces += 1
                 self.take(self.force)
@@ -231,8 +238,11 @@ class _Sim:
             if die is not None and k >= die:
                 return
             sender.send(k, proto.pack(proto.POSITION, k, k * self.device.period, reading))
+            sent = time.perf_counter()
             if self.device.delay:  # the next sample, in the period's slack: the reply has gone
                 self.flat = self.advance(self.force)
+            if k <= len(self.times):
+                self.times[k - 1] = (received, sent, time.perf_counter())
 
 
 def main(argv=None) -> int:

@@ -259,6 +259,41 @@ class _SimDevice:
         self.folder.cleanup()
 
 
+_DELAYS = ("computing", "woken_late", "replying", "returning")
+
+
+def _device_delays(loop, t0, times):
+    """Where the replies of the misses by the device lost their time, and the simulated device's own figures.
+
+    ``times``: the device's per sample ``k`` (:mod:`haptics.live_sim`): force ``k`` received, reading ``k + 1``
+    sent, sample ``k + 1`` integrated. A run of misses by the device begins at a tick ``k`` whose reading (the
+    reply to force ``k - 1``) came late; its misses go to the longest stretch of that reply's way: the device
+    still *computing* sample ``k - 1`` ahead when the force came, the device *woken late* (not run) once it
+    came, *replying* (between force and reading), the reading *returning* (sent, but taken by the loop late).
+    """
+    T = loop.period
+    counts = dict.fromkeys(_DELAYS, 0)
+    for k, length, cause in loop.miss_runs():
+        if cause != 1 or not 2 <= k <= times.shape[0]:
+            continue
+        sent = t0 + (k - 1) * T + loop.latency[k - 1]
+        received, replied = times[k - 1, 0], times[k - 1, 1]
+        ready = max(sent, times[k - 2, 2])
+        got = t0 + k * T + loop.wake_late[k] + loop.waited[k]
+        stretches = (ready - sent, received - ready, replied - received, got - replied)
+        counts[_DELAYS[int(np.nanargmax(stretches))]] += length
+    us = 1e6
+    reply, ahead = times[:, 1] - times[:, 0], times[:, 2] - times[:, 1]
+    out = {f"deadline_misses_by_device_{name}": n for name, n in counts.items()}
+    ok = np.isfinite(reply)
+    out["device_reply_p99_us"] = float(np.percentile(reply[ok], 99) * us) if ok.any() else None
+    ok = np.isfinite(ahead)
+    out["device_ahead_p50_us"] = float(np.percentile(ahead[ok], 50) * us) if ok.any() else None
+    out["device_ahead_p99_us"] = float(np.percentile(ahead[ok], 99) * us) if ok.any() else None
+    out["device_ahead_over_period"] = int(np.count_nonzero(ahead[ok] > T))
+    return out
+
+
 def _hand_side(device_trace, loop, split, n):
     """The trace's hand side: the simulated device's record (padded with what the host saw), else the host's view."""
     host = {
@@ -297,7 +332,7 @@ def _world_config(lw: LiveWorld, timing):
 def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block, timing):
     """Start the world ahead and the device (``sim://``), greet it, run the loop.
 
-    Returns ``(loop, wall s, real-time granted, the timing knobs granted, device trace, world record)``.
+    Returns ``(loop, its t0, wall s, real-time granted, the timing knobs granted, device trace, world record)``.
     """
     device = lw.device
     ahead = live_world.WorldAhead(
@@ -348,7 +383,7 @@ def _run(lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_
         ahead.stop()
         if sim is not None:
             sim.stop()
-    return loop, wall, granted, knobs, device_trace, record
+    return loop, t0, wall, granted, knobs, device_trace, record
 
 
 def live(
@@ -398,7 +433,7 @@ def live(
             raise ValueError("sim:// needs the simulated operator's gesture")
         samples = sim_gesture(gesture, device, seconds)
     timing = Timing() if timing is None else timing
-    loop, wall, granted, knobs, device_trace, record = _run(
+    loop, t0, wall, granted, knobs, device_trace, record = _run(
         lw, uri, device_uri, samples, hand, n, dead_after, local_port, connect_timeout, block, timing
     )
     if loop.n_done == 0:
@@ -448,6 +483,7 @@ def live(
     )
     if device_trace:
         stats["device_held_forces"], stats["device_stale_forces"] = (int(c) for c in device_trace["counts"])
+        stats.update(_device_delays(loop, t0, device_trace["times"]))
     return result, stats, loop
 
 
