@@ -53,6 +53,22 @@ of the process under ``SCHED_FIFO`` where the system allows it (priority 10;
 the simulated device 5, the world 2); without it a 1 ms Python loop on the
 loaded machine woke over 1 ms late on 28 % of its ticks, with it on 0.2 %.
 
+What is left of late wake-ups under ``SCHED_FIFO`` is the machine's, not the
+loop's (``bench_haptics.py --only wakeup``: a bare real-time loop with no
+work on each of the two CPUs at once): at load 7 to 9 each woke over half a
+period late on 0 to 51 of 10,000 ticks, often on both CPUs at once (the
+virtual machine frozen whole: no guest scheduling can do that), and more of
+those with a process beside them that allocates and frees memory (256 MB
+in a loop: 22 to 37 late ticks a CPU in 10 s, 17 to 24 of them on both CPUs,
+against 3 to 21 beside an idle or a busy pure-CPU neighbour), as if the
+hypervisor, not the guest, held the machine while it mapped its memory;
+this guest's kernel is also built without preemption (``Dynamic Preempt:
+none``). The knobs of :class:`~haptics.live_timing.Timing` (timer slack,
+CPU pinning, one XLA thread in the helpers, ``mlockall``, a longer or
+shorter spin) were measured alone and together against the default,
+alternated on the loaded machine (:mod:`haptics.live_timing`): none removed
+those wake-ups, and none is on by default.
+
 A tick whose force leaves more than one period after it was due is a
 *deadline miss*: a device keeping its own clock would have held the old
 force through a whole sample. Misses are split by cause

@@ -21,7 +21,9 @@ measured (``benchmarks/bench_haptics.py --only live --variants ...``):
 * ``xla_threads``: the world's and the device's XLA on one thread
   (``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false
   intra_op_parallelism_threads=1``): their programs are small, and a pool of
-  workers woken for each is that many more real-time threads to schedule;
+  workers woken for each is that many more real-time threads to schedule
+  (the flags keep Eigen's work on the calling thread; they do not shrink the
+  process's pools: 17 threads with and without, jaxlib 0.10);
 * ``mlock``: ``mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)`` in every
   process: no page of theirs is paged out under memory pressure (a fault to
   bring one back costs milliseconds), without locking the libraries' pages
@@ -29,6 +31,35 @@ measured (``benchmarks/bench_haptics.py --only live --variants ...``):
 
 ``Timing.parse("spin=1e-4,slack=1,pin,xla1,mlock")`` is the text form the
 command line takes (``--timing``).
+
+Measured (``bench_haptics.py --only live --variants ... --rounds R``, 10 s
+runs at 1 kHz with ``sim://`` run one sample ahead, 2-core Xeon VM shared
+with other work at load 6.5 to 9, 2026-12-22, variants alternated in the
+same period; deadline misses, median of the runs and their range):
+
+==================================  ====  ===================  ====================
+variant                             runs  misses               of them not stolen
+==================================  ====  ===================  ====================
+default (spin 0.3 ms)               11    0.03 % (0.00-2.07)   0.02 % (0.00-0.31)
+spin=0 (sleep only)                 3     0.10 % (0.01-0.17)   0.10 % (0.01-0.15)
+spin=1e-4                           3     0.07 % (0.05-0.15)   0.04 % (0.00-0.10)
+spin=6e-4                           7     0.06 % (0.00-0.32)   0.05 % (0.00-0.08)
+slack=1                             3     0.15 % (0.02-1.63)   0.15 % (0.02-0.20)
+pin                                 7     0.05 % (0.00-1.48)   0.03 % (0.00-0.79)
+xla1                                7     0.19 % (0.00-9.13)   0.03 % (0.00-0.19)
+mlock                               11    0.04 % (0.00-0.84)   0.03 % (0.00-0.58)
+pin,mlock,slack=1                   4     0.035 % (0.01-0.48)  0.035 % (0.01-0.30)
+pin,xla1,mlock,slack=1              7     0.01 % (0.00-4.60)   0.01 % (0.00-0.08)
+pin,xla1,mlock,slack=1,spin=6e-4    4     0.015 % (0.00-0.05)  0.015 % (0.00-0.04)
+==================================  ====  ===================  ====================
+
+The spread within a variant (one run in ten meets a freeze of the machine
+of hundreds of ms of steal) is larger than any difference between them, so
+none is on by default: spinning matters for the jitter (p99 3 us with a
+spin, 46 to 50 us without), the rest is not told apart from the default on
+this machine. Runs with ``xla1`` met large steal (130 to 1,380 ms in 10 s)
+in 4 of 18 against 3 of 49 without, unexplained; pinned, the loop missed by
+its own step 36 times in one run (its one CPU taken, it could not move).
 """
 
 from __future__ import annotations

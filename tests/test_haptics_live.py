@@ -77,6 +77,10 @@ def test_sim_device_over_udp_runs_the_offline_cosimulation_in_real_time(tmp_path
         == sum(stats[f"deadline_misses_by_{c}"] for c in causes) + stats["deadline_misses_stolen"]
     )
     assert stats["deadline_misses"] - stats["deadline_misses_stolen"] < 0.01 * n, stats
+    # the device's misses split by where its reply lost its time (all of them, but a run from tick 0 or 1)
+    split = ("computing", "woken_late", "replying", "returning")
+    assert 0 <= stats["deadline_misses_by_device"] - sum(stats[f"deadline_misses_by_device_{s}"] for s in split) <= 2
+    assert stats["device_ahead_p50_us"] > 0.0  # the device integrated its samples ahead, after each reply
     assert stats["passivity_control"] and stats["min_observer_energy_j"] >= 0.0
 
     world, config, coupling, workspace = corridor
