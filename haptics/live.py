@@ -53,6 +53,22 @@ of the process under ``SCHED_FIFO`` where the system allows it (priority 10;
 the simulated device 5, the world 2); without it a 1 ms Python loop on the
 loaded machine woke over 1 ms late on 28 % of its ticks, with it on 0.2 %.
 
+What is left of late wake-ups under ``SCHED_FIFO`` is the machine's, not the
+loop's (``bench_haptics.py --only wakeup``: a bare real-time loop with no
+work on each of the two CPUs at once): at load 7 to 9 each woke over half a
+period late on 0 to 51 of 10,000 ticks, often on both CPUs at once (the
+virtual machine frozen whole: no guest scheduling can do that), and more of
+those with a process beside them that allocates and frees memory (256 MB
+in a loop: 22 to 37 late ticks a CPU in 10 s, 17 to 24 of them on both CPUs,
+against 3 to 21 beside an idle or a busy pure-CPU neighbour), as if the
+hypervisor, not the guest, held the machine while it mapped its memory;
+this guest's kernel is also built without preemption (``Dynamic Preempt:
+none``). The knobs of :class:`~haptics.live_timing.Timing` (timer slack,
+CPU pinning, one XLA thread in the helpers, ``mlockall``, a longer or
+shorter spin) were measured alone and together against the default,
+alternated on the loaded machine (:mod:`haptics.live_timing`): none removed
+those wake-ups, and none is on by default.
+
 A tick whose force leaves more than one period after it was due is a
 *deadline miss*: a device keeping its own clock would have held the old
 force through a whole sample. Misses are split by cause
@@ -266,28 +282,36 @@ class LoopResult:
         for its reading; *the world* when it waited more than half a period for the world ahead; else *the
         loop* (its step overran the period).
         """
-        late = self.latency > self.period
         causes = [0, 0, 0, 0, 0]
-        cause = 0
-        steal = np.concatenate([[self.steal_before], self.steal])
-        for k in np.flatnonzero(late):
-            if k == 0 or not late[k - 1]:
-                end = k
-                while end + 1 < late.size and late[end + 1]:
-                    end += 1
-                after = steal[min(end + 1 + settle, steal.size - 1)]
-                if after > steal[k]:  # steal[k]: after tick k - 1
-                    cause = 4
-                elif self.wake_late[k] > 0.5 * self.period:
-                    cause = 2
-                elif self.waited[k] > 0.5 * self.period:
-                    cause = 1
-                elif self.world_wait[k] > 0.5 * self.period:
-                    cause = 3
-                else:
-                    cause = 0
-            causes[cause] += 1
+        for _, length, cause in self.miss_runs(settle):
+            causes[cause] += length
         return tuple(causes)
+
+    def miss_runs(self, settle: int = 10):
+        """``[(first tick, misses, cause)]``: the runs of consecutive misses, their causes numbered as
+        :meth:`miss_causes` orders them (0 the loop, 1 the device, 2 scheduling, 3 the world, 4 stolen)."""
+        late = self.latency > self.period
+        steal = np.concatenate([[self.steal_before], self.steal])
+        runs = []
+        for k in np.flatnonzero(late):
+            if k > 0 and late[k - 1]:
+                continue
+            end = k
+            while end + 1 < late.size and late[end + 1]:
+                end += 1
+            after = steal[min(end + 1 + settle, steal.size - 1)]
+            if after > steal[k]:  # steal[k]: after tick k - 1
+                cause = 4
+            elif self.wake_late[k] > 0.5 * self.period:
+                cause = 2
+            elif self.waited[k] > 0.5 * self.period:
+                cause = 1
+            elif self.world_wait[k] > 0.5 * self.period:
+                cause = 3
+            else:
+                cause = 0
+            runs.append((int(k), int(end - k + 1), cause))
+        return runs
 
     def stats(self) -> dict:
         """The loop's figures (JSON-ready): misses, counts, jitter and latency percentiles (us), real-time factor."""

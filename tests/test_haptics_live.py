@@ -77,6 +77,10 @@ def test_sim_device_over_udp_runs_the_offline_cosimulation_in_real_time(tmp_path
         == sum(stats[f"deadline_misses_by_{c}"] for c in causes) + stats["deadline_misses_stolen"]
     )
     assert stats["deadline_misses"] - stats["deadline_misses_stolen"] < 0.01 * n, stats
+    # the device's misses split by where its reply lost its time (all of them, but a run from tick 0 or 1)
+    split = ("computing", "woken_late", "replying", "returning")
+    assert 0 <= stats["deadline_misses_by_device"] - sum(stats[f"deadline_misses_by_device_{s}"] for s in split) <= 2
+    assert stats["device_ahead_p50_us"] > 0.0  # the device integrated its samples ahead, after each reply
     assert stats["passivity_control"] and stats["min_observer_energy_j"] >= 0.0
 
     world, config, coupling, workspace = corridor
@@ -265,3 +269,39 @@ def test_the_split_coupling_is_the_teleoperation_renderer_without_lag_and_the_sa
     split = SplitCoupling(tele, 5)
     r, v, a = np.float32([1e-3, -2e-3]), np.float32([0.01, 0.02]), np.float32([0.3, -0.1])
     np.testing.assert_allclose(split.handle_force(r, v, a, xp=np), np.asarray(split.handle_force(r, v, a)), atol=1e-7)
+
+
+def test_the_sim_device_run_one_sample_ahead_is_the_sample_by_sample_plant():
+    from haptics import operator
+    from haptics.live_sim import ahead_step, sample_function
+
+    # sim:// integrates sample k before force k comes (the device's one sample of delay: force k only enters
+    # the delay line), the line's last slot set from force k at the next call; the same float32 operations
+    # on the same values as one sample a call with its own force, so equal to the last bit (measured: 0)
+    dev, hand, n = device.stick_2d(), operator.Hand(), 200
+    forces = np.random.default_rng(0).normal(0.0, 2.0, (n, 2)).astype(np.float32)
+    g = (1e-3 * np.sin(0.02 * np.arange(n + 1)[:, None] + np.array([0.0, 1.0]))).astype(np.float32)
+    one, ahead = jax.jit(sample_function(dev, hand, jnp.float32)), jax.jit(ahead_step(dev, hand, jnp.float32))
+    s1 = s2 = device.init_state(dev, g[0], jnp.float32)
+    e1 = e2 = jnp.zeros((), jnp.float32)
+    zero = previous = np.zeros(2, np.float32)
+    for k in range(n):
+        s1, e1, reading, out = one(s1, e1, forces[k], g[k], g[k + 1])
+        s2, e2, flat = ahead(s2, e2, previous, zero, g[k], g[k + 1])
+        flat, previous = np.asarray(flat), forces[k]
+        want = np.concatenate([reading, out["handle"], out["felt_force"], out["actuator_force"], [e1]])
+        np.testing.assert_array_equal(flat, want)
+    assert np.abs(np.asarray(s1.position)).max() > 1e-4  # the forces moved the handle: something was compared
+
+
+def test_timing_knobs_parse_and_a_bad_one_exits_2(capsys):
+    from haptics.live_timing import Timing
+
+    t = Timing.parse("spin=1e-4, slack=1,pin,xla1,mlock")
+    assert (t.spin, t.timer_slack_ns, t.pin, t.xla_threads, t.mlock) == (1e-4, 1, True, True, True)
+    assert Timing.parse("") == Timing()
+    assert "intra_op_parallelism_threads=1" in t.helper_env({"XLA_FLAGS": "--a"})["XLA_FLAGS"]
+    assert Timing().helper_env({}) == {}
+    for bad, message in (("turbo", "unknown knob"), ("spin=2", "spin is 0..1 s"), ("slack=0", ">= 1 ns")):
+        assert cli.main(["haptics", "live", "--device", "sim://", "--timing", bad]) == 2
+        assert message in capsys.readouterr().err
