@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mass_net import parallel, vectors
+from mass_net import native, parallel, vectors
 from mass_net.files import atomic_target
 from planning import cache
 from planning import targets as targets_lib
@@ -268,7 +268,7 @@ class Objective:
                 def objective_program(*flat):  # the name compile logs and counts see
                     return traced(*jax.tree_util.tree_unflatten(tree, flat))
 
-                return jax.export.export(jax.jit(objective_program))(*leaves)
+                return native.export(objective_program, *leaves)
 
             exported = cache.exported(self.trace_key(kind, args), trace)
 
