@@ -53,19 +53,24 @@ class PlanRecords:
       origin: ``(2,)`` or ``(3,)`` m, the world's local origin in the file's frame (zero near the file's origin).
       active: ``(batch, n_records)`` int32, the index of the active target at each record (:func:`active_target`),
         or ``None`` when not recorded.
+      hook_state: the stateful force hooks' state at the end of each rollout (:attr:`~mass_net.state.State.extra`,
+        public layout: ``{key: (batch, ...)}``, e.g. the soil's ``"sinkage"`` per terrain ball: the ruts), or
+        ``None`` when not kept (:class:`Evaluator`'s ``hook_state``).
     """
 
-    def __init__(self, time, positions, masses, origin=(0.0, 0.0), active=None):
+    def __init__(self, time, positions, masses, origin=(0.0, 0.0), active=None, hook_state=None):
         self.time = np.asarray(time)
         self.positions = np.asarray(positions)
         self.masses = np.asarray(masses)
         self.origin = np.asarray(origin, np.float64)
         self.active = None if active is None else np.asarray(active, np.int32)
+        self.hook_state = None if hook_state is None else {k: np.asarray(v) for k, v in hook_state.items()}
 
     def head(self, k) -> PlanRecords:
         """The records of the first ``k`` plans."""
         active = None if self.active is None else self.active[:k]
-        return PlanRecords(self.time, self.positions[:k], self.masses, self.origin, active)
+        hooks = None if self.hook_state is None else {key: v[:k] for key, v in self.hook_state.items()}
+        return PlanRecords(self.time, self.positions[:k], self.masses, self.origin, active, hooks)
 
     def in_file_frame(self) -> np.ndarray:
         """``positions`` in the scenario file's coordinates (float64)."""
@@ -100,10 +105,12 @@ def concat_records(records):
     if len(records) == 1:
         return first
     positions = np.concatenate([r.positions for r in records])
-    active = None
+    active = hooks = None
     if all(r.active is not None for r in records):
         active = np.concatenate([r.active for r in records])
-    return PlanRecords(first.time, positions, first.masses, first.origin, active)
+    if all(r.hook_state is not None for r in records):
+        hooks = {k: np.concatenate([r.hook_state[k] for r in records]) for k in first.hook_state}
+    return PlanRecords(first.time, positions, first.masses, first.origin, active, hooks)
 
 
 def active_target(q):
@@ -228,9 +235,10 @@ def rollout_plans(
     return carry, acc, recs
 
 
-def _run(world, params, start, placements, variation, heights, n_samples, record_every, relief_grid):
+def _run(world, params, start, placements, variation, heights, n_samples, record_every, relief_grid, hooks=False):
     # traced inside the exported program only (_export), not jitted by itself: a module-level jit with the world
     # as a static argument kept every world ever evaluated alive in JAX's trace cache (a mission's map worlds: GBs)
+    # hooks: also return the final hooks' state (KernelState.extra, kernel layout), last
     def block(params, start, placements, variation, heights):
         carry, acc, recs = rollout_plans(
             world.bind(params),  # the world's numbers are arguments of the program, not its constants
@@ -242,11 +250,16 @@ def _run(world, params, start, placements, variation, heights, n_samples, record
             heights=heights,
             relief_grid=relief_grid,
         )
-        return carry.position, carry.first_bad_step, carry.flags, acc, recs
+        out = (carry.position, carry.first_bad_step, carry.flags, acc, recs)
+        return (*out, carry.extra) if hooks else out
 
     # one block of plans per device (mass_net.parallel.over_batch); results keep the kernel layout
-    acc_axes = Monitor(world).batch_axes(integrate.to_kernel(start[:1]))
+    x1 = integrate.to_kernel(start[:1])
+    acc_axes = Monitor(world).batch_axes(x1)
     out_axes = (-1, 0, 0, acc_axes, -1)
+    if hooks:
+        first = world.integ.batch_first  # those keys hold the batch axis first, the others last
+        out_axes += ({k: 0 if k in first else -1 for k in jax.eval_shape(world.integ.hook_state, x1)},)
     run = parallel.over_batch(block, in_axes=(None, 0, 0, 0, None), out_axes=out_axes)
     return run(params, start, placements, variation, heights)
 
@@ -279,11 +292,11 @@ class _Program:
         return self.compiled(*jax.tree_util.tree_leaves(args))
 
 
-def _export(world, tree, leaves, n_samples, record_every, relief_grid):
+def _export(world, tree, leaves, n_samples, record_every, relief_grid, hooks=False):
     """:func:`_run` for these inputs traced and exported (``jax.export``): a program of the flat input leaves."""
 
     def rollout_program(*flat):
-        return _run(world, *jax.tree_util.tree_unflatten(tree, flat), n_samples, record_every, relief_grid)
+        return _run(world, *jax.tree_util.tree_unflatten(tree, flat), n_samples, record_every, relief_grid, hooks)
 
     return jax.export.export(jax.jit(rollout_program))(*leaves)
 
@@ -296,9 +309,9 @@ def _without_locations(module_text: str) -> str:
     return _LOCATION.sub("", module_text)
 
 
-def compiled_run(world, args, n_samples, record_every, relief_grid):
+def compiled_run(world, args, n_samples, record_every, relief_grid, hooks=False):
     """The compiled rollout program for ``args`` (world parameters, starts, placements, coefficients, reliefs),
-    and its compile time.
+    and its compile time; ``hooks``: the program also returns the final hooks' state (last).
 
     Equal worlds (:meth:`~planning.world.World.identity`) with inputs of the
     same shapes, dtypes and placement share one program without tracing
@@ -315,13 +328,16 @@ def compiled_run(world, args, n_samples, record_every, relief_grid):
     shapes = tuple((a.shape, str(a.dtype), a.sharding) for a in leaves)
     # keyed by the world's identity, not the world: a cache entry holds no terrain, grids or start (a mission's
     # sixteen map worlds held 20 GB through the keys), and a compiled program holds none either (arguments)
-    key = (world.identity(), tree, shapes, n_samples, record_every, relief_grid)
+    key = (world.identity(), tree, shapes, n_samples, record_every, relief_grid, hooks)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
     t0 = time.perf_counter()
-    text_key = repr((world.fingerprint(), str(tree), shapes, n_samples, record_every, relief_grid, parallel.LANES))
-    exported = cache.exported(text_key, lambda: _export(world, tree, leaves, n_samples, record_every, relief_grid))
+    options = (n_samples, record_every, relief_grid, parallel.LANES) + (("hooks",) if hooks else ())
+    text_key = repr((world.fingerprint(), str(tree), shapes, *options))
+    exported = cache.exported(
+        text_key, lambda: _export(world, tree, leaves, n_samples, record_every, relief_grid, hooks)
+    )
     digest = hashlib.sha256(_without_locations(exported.mlir_module()).encode()).hexdigest()
     program = _BY_TEXT.get(digest)
     if program is None:
@@ -356,14 +372,28 @@ class Evaluator:
       record_every: seconds between recorded frames of the vehicle (``None``: no records; not with an ensemble).
       ensemble: an :class:`~planning.ensemble.Ensemble` of ``world``, or ``None``.
       min_success_probability: with an ensemble, the probability a plan needs to count as a success.
+      hook_state: the records also keep each plan's final hooks' state (:attr:`PlanRecords.hook_state`: the
+        soil's ruts), from the same program (one compile); needs ``record_every``.
     """
 
-    def __init__(self, world, *, batch_size=256, record_every=None, ensemble=None, min_success_probability=0.9):
+    def __init__(
+        self,
+        world,
+        *,
+        batch_size=256,
+        record_every=None,
+        ensemble=None,
+        min_success_probability=0.9,
+        hook_state=False,
+    ):
         self.world = world
         self.ensemble = ensemble
         self.n_worlds = 1 if ensemble is None else ensemble.n
         if ensemble is not None and record_every is not None:
             raise ValueError("records of an ensemble's rollouts are not kept; evaluate without an ensemble to record")
+        if hook_state and record_every is None:
+            raise ValueError("the final hooks' state is kept in the records: hook_state needs record_every")
+        self.hook_state = bool(hook_state)
         if not 0.0 <= min_success_probability <= 1.0:
             raise ValueError(f"min_success_probability must lie in [0, 1], got {min_success_probability!r}")
         self.min_success_probability = float(min_success_probability)
@@ -425,8 +455,10 @@ class Evaluator:
         args = self._inputs(placements - self.world.origin[:2])  # the file's frame to the world's
         if self._compiled is None:
             grid = None if self.ensemble is None else self.ensemble.relief_grid
-            self._compiled, self.compile_s = compiled_run(self.world, args, self.n_samples, self.record_every, grid)
-        x, bad, flags, acc, recs = jax.block_until_ready(self._compiled(*args))
+            self._compiled, self.compile_s = compiled_run(
+                self.world, args, self.n_samples, self.record_every, grid, self.hook_state
+            )
+        x, bad, flags, acc, recs, *hooks = jax.block_until_ready(self._compiled(*args))
         metrics = self.monitor.finalize(acc, x, bad, flags, self.world.dt)[: k * self.n_worlds]
         if self.ensemble is not None:
             n = self.n_worlds
@@ -440,7 +472,14 @@ class Evaluator:
             pos = np.transpose(np.asarray(recs[0]), (3, 0, 2, 1))[:k]  # (k, R, n_v, dim)
             active = np.transpose(np.asarray(recs[1]))[:k]  # (k, R)
             times = (np.arange(pos.shape[1]) + 1) * self.record_every * self.sample_dt
-            records = PlanRecords(times, pos, self.world.vehicle.masses, self.world.origin, active)
+            final = None
+            if hooks:  # the kernel layout's batch axis (last, or first for BATCH_FIRST keys) moved first
+                first = self.world.integ.batch_first
+                final = {
+                    name: np.asarray(v if name in first else np.moveaxis(np.asarray(v), -1, 0))[:k]
+                    for name, v in hooks[0].items()
+                }
+            records = PlanRecords(times, pos, self.world.vehicle.masses, self.world.origin, active, final)
         return metrics, records
 
     def evaluate(self, placements, *, progress=None):

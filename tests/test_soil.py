@@ -275,6 +275,28 @@ def test_a_rover_that_stops_on_sand_is_stuck_in_soft_ground(tmp_path):
     assert soft_ev.memory_estimate() - rigid_ev.memory_estimate() == soft_ev.lanes * per_rollout
 
 
+def test_the_evaluator_keeps_each_plans_ruts_from_its_one_program(tmp_path):
+    """``Evaluator(hook_state=True)``: the records carry each plan's final hooks' state (the ruts: the permanent
+    sinkage per terrain ball), batch first, for the plans asked only (the padding lanes dropped, in order), with
+    the bits a plan has in any chunk; the wheels' landing (0.2 s, no settling) sinks some balls and none rises."""
+    from planning import evaluate, scenario
+    from planning import world as world_lib
+
+    scn = scenario.load(_plastic_scenario(tmp_path))
+    scn = dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=0.2))
+    world = world_lib.build_world(scn, settle=False)
+    with pytest.raises(ValueError, match="record_every"):
+        evaluate.Evaluator(world, hook_state=True)
+    ev = evaluate.Evaluator(world, batch_size=2, record_every=0.1, hook_state=True)
+    placements = scn.placements[None] + np.array([0.0, 0.5, 1.0])[:, None, None]
+    _, chunks = ev.evaluate(placements)  # chunks of 2 and 1
+    ruts = evaluate.concat_records(chunks).hook_state["sinkage"]
+    assert ruts.shape == (3, world.terrain.n_balls + 1)  # the grid's padding ball last
+    assert ruts.max() > 1e-3 and ruts.min() >= 0.0
+    _, alone = ev.chunk(placements[1:2])  # the second plan, first in a chunk of its own
+    np.testing.assert_array_equal(alone.hook_state["sinkage"][0], ruts[1])
+
+
 def test_a_wheel_under_the_soil_layer_meets_no_column():
     """A wheel deeper than the layer (past the terrain's edge, or fallen through) gets no force.
 
