@@ -323,7 +323,10 @@ def tune(
       objective: an :class:`Objective` of ``scenario`` to use (and its compiled programs: several runs, or
         :func:`~planning.gradient_diagnostics.gradient_diagnostics` beside them, then compile once), or
         ``None`` (one is built). Its batch must be ``starts`` (``smooth``: ``starts * SMOOTH_SAMPLES``), its
-        judge's ``starts``; ``ensemble``, ``min_success_probability`` and ``memory_budget`` are then its own.
+        judge's at least ``starts`` (a plan's verdict has the same bits in any chunk: the
+        :class:`~planning.evaluate.Evaluator` pads it; so ``smooth`` at ``starts / SMOOTH_SAMPLES`` starts shares
+        the objective of the other methods at ``starts``);
+        ``ensemble``, ``min_success_probability`` and ``memory_budget`` are then its own.
     """
     cfg = scenario.tune
     method = method or cfg.method
@@ -339,10 +342,10 @@ def tune(
     samples = methods.SMOOTH_SAMPLES if method == "smooth" else 1
     if objective is None:
         objective = Objective(scenario, starts * samples, judge_batch=starts, memory_budget=memory_budget, **robust)
-    elif objective.batch != starts * samples or objective.exact.batch_size != starts * objective.n_worlds:
+    elif objective.batch != starts * samples or objective.exact.batch_size < starts * objective.n_worlds:
         raise ValueError(
             f"the objective's batch {objective.batch} (judge {objective.exact.batch_size // objective.n_worlds}) "
-            f"does not fit {method} at {starts} starts (batch {starts * samples}, judge {starts})"
+            f"does not fit {method} at {starts} starts (batch {starts * samples}, judge at least {starts})"
         )
     tracker = methods.Tracker(objective, progress, stop_on_success, stop_on_stable, max_rollouts)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
