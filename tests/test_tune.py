@@ -40,13 +40,14 @@ def test_objective_gradient_matches_central_differences(x64):
 
 def test_sampling_methods_are_reproducible_and_count_their_rollouts():
     scn = _variant(EXAMPLES / "corridor_train.toml", duration=2.0)
+    shared = Objective(scn, 4)  # runs b and c compile nothing more; a builds its own, as a user's run would
     for method in ("random", "cem"):
         a = tune(scn, method=method, starts=4, iters=2, seed=3)
-        b = tune(scn, method=method, starts=4, iters=2, seed=3)
+        b = tune(scn, method=method, starts=4, iters=2, seed=3, objective=shared)
         assert a.best_placement == b.best_placement and a.history == b.history
         # every iterate: 4 objective rollouts and 4 exact-law judgements
         assert a.rollouts == 2 * 4 * 2 and [h["rollouts"] for h in a.history] == [8, 16]
-        c = tune(scn, method=method, starts=4, iters=2, seed=4)
+        c = tune(scn, method=method, starts=4, iters=2, seed=4, objective=shared)
         assert c.best_placement != a.best_placement
 
 
@@ -112,12 +113,14 @@ def test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory():
     assert plain > 10 * long
 
 
-def _judged(scn, placement):
+def _judged(scn, placement, world=None):
+    """What `physplan evaluate` says of ``scn`` with ``placement`` written in: its metrics. ``world``: the
+    scenario's world if built already (the placements are no part of a world: the same laws, the same program)."""
     from planning.evaluate import Evaluator
     from planning.world import build_world
 
     tuned = scenario.with_placements(scn, placement)
-    (m,), _ = Evaluator(build_world(tuned), batch_size=1).chunk(tuned.placements[None])
+    (m,), _ = Evaluator(world or build_world(tuned), batch_size=1).chunk(tuned.placements[None])
     return m
 
 
@@ -132,12 +135,15 @@ def test_tune_gets_the_train_through_the_corridor_from_a_failing_placement():
 
 
 def test_tune_gets_the_rover_past_the_rock():
+    from planning.world import build_world
+
     scn = scenario.load(EXAMPLES / "hills_rover6.toml")  # its subgoal placement stops in the rock's safety distance
-    assert not _judged(scn, scn.placements)["success"]
+    world = build_world(scn)  # built (and settled) once for both judgements
+    assert not _judged(scn, scn.placements, world)["success"]
     scn = dataclasses.replace(scn, tune=dataclasses.replace(scn.tune, spread=0.5, learning_rate=0.2))
     res = tune(scn, method="hybrid", starts=8, iters=6, seed=0, stop_on_success=True)
     assert res.success
-    m = _judged(scn, res.best_placement)
+    m = _judged(scn, res.best_placement, world)
     assert m["success"] and m["min_obstacle_clearance"] > 0
 
 
