@@ -2,8 +2,10 @@
 
 Run in a subprocess by ``tests/test_determinism.py``, under the ``XLA_FLAGS``
 (vector ISA, host device count) that the test sets: ``python -m
-tests.determinism_probe [float32|float64]``. Every probe plan is evaluated in a chunk of each
-size, at another position in each, and the chunk of 512 holds them all.
+tests.determinism_probe [float32] [float64]`` prints ``{precision: {chunk: {probe: metrics}}}``, the
+precisions in turn in one process (float64 switched on after float32: one JAX start for both). Every
+probe plan is evaluated in a chunk of each size, at another position in each, and the chunk of 512 holds
+them all.
 """
 
 from __future__ import annotations
@@ -33,7 +35,13 @@ def probe_placements():
 
 
 def main(argv=None) -> int:
-    precision = (argv if argv is not None else sys.argv[1:] or ["float32"])[0]
+    precisions = (argv if argv is not None else sys.argv[1:]) or ["float32"]
+    json.dump({precision: probe(precision) for precision in precisions}, sys.stdout)
+    return 0
+
+
+def probe(precision):
+    """``{chunk size: {probe: metrics}}`` of the probe plans at ``precision`` (float64 turns JAX's x64 on)."""
     if precision == "float64":
         import jax
 
@@ -51,8 +59,7 @@ def main(argv=None) -> int:
                 chunks[lo] = ev.chunk(placements[lo : lo + size])[0]
             per_probe[str(p)] = chunks[lo][p - lo]
         out[str(size)] = per_probe
-    json.dump(out, sys.stdout)
-    return 0
+    return out
 
 
 if __name__ == "__main__":

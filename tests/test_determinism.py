@@ -1,12 +1,12 @@
 """Bitwise determinism of a plan's verdict: whatever the chunk, its position there, the device count, the ISA.
 
-Each configuration runs in a subprocess (``tests/determinism_probe.py``),
+Each ISA and host device count runs in a subprocess (``tests/determinism_probe.py``),
 since the vector ISA (``--xla_cpu_max_isa``) and the host device count are
-fixed when JAX starts. Within one ISA and precision every metric must be
-bitwise equal across chunk sizes 1, 2, 7, 64 and 512 and across 1 and 2
-devices. Across ISAs equal bits are not promised (AVX2 and up contract
-multiply-adds into FMAs, SSE4.2 cannot); the test reports how far apart
-they are and bounds it loosely.
+fixed when JAX starts; the native one-device process runs both precisions.
+Within one ISA and precision every metric must be bitwise equal across chunk
+sizes 1, 2, 7, 64 and 512 and across 1 and 2 devices. Across ISAs equal bits
+are not promised (AVX2 and up contract multiply-adds into FMAs, SSE4.2
+cannot); the test reports how far apart they are and bounds it loosely.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import os
 import platform
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -50,36 +51,60 @@ def _lower_isas() -> list[str]:
     return have[:-1]
 
 
+def _processes():
+    """(ISA, host devices, precisions) of each probe process: the ISA and the device count are fixed when JAX
+    starts, the precision is not (one native process runs float32, then float64)."""
+    procs = [("native", 1, ("float32", "float64")), ("native", 2, ("float32",))]
+    return procs + [(isa, 1, ("float32",)) for isa in _lower_isas()]
+
+
 def _configs():
     """(ISA, host devices, precision) of each probe run."""
-    configs = [("native", 1, "float32"), ("native", 2, "float32"), ("native", 1, "float64")]
-    return configs + [(isa, 1, "float32") for isa in _lower_isas()]
+    return [(isa, devices, precision) for isa, devices, precisions in _processes() for precision in precisions]
 
 
 @pytest.fixture(scope="module")
-def probe_runs():
-    """Every configuration's probe metrics, the subprocesses run two at a time."""
+def probe_runs(tmp_path_factory):
+    """Every configuration's probe metrics, the subprocesses run two at a time (the next one starts as soon as
+    either ends; the output goes to files, so a process that ends is never held up by a full pipe)."""
     env_base = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    folder = tmp_path_factory.mktemp("probes")
     procs, results = {}, {}
-    pending = list(_configs())
+    pending = list(_processes())  # the one of two precisions first: it runs longest
     while pending or procs:
         while pending and len(procs) < 2:
-            isa, devices, precision = cfg = pending.pop(0)
+            isa, devices, precisions = proc = pending.pop(0)
             flags = f"--xla_force_host_platform_device_count={devices}"
             if isa != "native":
                 flags += f" --xla_cpu_max_isa={isa}"
-            procs[cfg] = subprocess.Popen(
-                [sys.executable, "-m", "tests.determinism_probe", precision],
-                cwd=ROOT,
-                env={**env_base, "XLA_FLAGS": flags},
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-        cfg = next(iter(procs))
-        out, err = procs.pop(cfg).communicate(timeout=600)
-        assert out, f"probe {cfg} printed nothing: {err[-2000:]}"
-        results[cfg] = json.loads(out)
+            name = folder / f"{isa}-{devices}-{'-'.join(precisions)}"
+            with open(f"{name}.out", "w") as out, open(f"{name}.err", "w") as err:
+                procs[proc] = (
+                    subprocess.Popen(
+                        [sys.executable, "-m", "tests.determinism_probe", *precisions],
+                        cwd=ROOT,
+                        env={**env_base, "XLA_FLAGS": flags},
+                        stdout=out,
+                        stderr=err,
+                    ),
+                    name,
+                    time.monotonic() + 600,
+                )
+        done = [proc for proc, (popen, _, deadline) in procs.items() if popen.poll() is not None]
+        if not done:
+            for popen, _, deadline in procs.values():
+                if time.monotonic() > deadline:
+                    popen.kill()
+            time.sleep(0.2)
+            continue
+        for proc in done:
+            _, name, _ = procs.pop(proc)
+            out = Path(f"{name}.out").read_text()
+            assert out, f"probe {proc} printed nothing: {Path(f'{name}.err').read_text()[-2000:]}"
+            isa, devices, precisions = proc
+            runs = json.loads(out)
+            assert sorted(runs) == sorted(precisions), (proc, sorted(runs))
+            results.update({(isa, devices, precision): runs[precision] for precision in precisions})
     return results
 
 
