@@ -10,6 +10,13 @@ os.environ.setdefault("PHYSPLAN_CACHE_DIR", os.path.join(tempfile.mkdtemp(prefix
 import jax
 import pytest
 
+from planning import cache
+
+# The persistent compilation cache on from the start, in the suite's own folder: a program compiled by one test
+# (a world's settling, an evaluator's rollout) is loaded by the next that builds the same, in either worker. The
+# tests that count compiles or traces turn it off around what they count (tests/test_compile_counts.py).
+cache.enable()
+
 
 @pytest.fixture
 def x64():
