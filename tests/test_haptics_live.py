@@ -31,11 +31,9 @@ from planning.world import build_world
 ROOT = Path(__file__).resolve().parent.parent
 CORRIDOR = ROOT / "planning" / "data" / "corridor_train.toml"
 
-# The sim:// run of the test: 5 s at 1 kHz (5,000 samples, so the 1 % bound on misses resolves 50 of them).
-# The issue asks for 10 s; the test budget of the suite does not hold 10 s of wall-clock loop plus the three
-# processes' start-up (the host, the world ahead, the simulated device) and the offline reference, so the
-# 10 s run is the benchmark's (benchmarks/bench_haptics.py, case "live").
-SECONDS = 5.0
+# The sim:// run of the test: 10 s at 1 kHz, as the issue asks (10,000 samples, so the 1 % bound on misses
+# resolves 100 of them); the benchmark (benchmarks/bench_haptics.py, case "live") times the same run quietly.
+SECONDS = 10.0
 
 
 def _physplan(*args, timeout=240):
