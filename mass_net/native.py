@@ -46,6 +46,7 @@ import numpy as np
 __all__ = ["FLAGS", "SOURCE", "TARGET", "available", "export", "library_path", "reason", "rolling_contact"]
 
 SOURCE = Path(__file__).resolve().parent / "kernels" / "contact.cc"
+HEADERS = (SOURCE.parent / "rolling_law.h",)  # the wheel law, shared with benchmarks/limit/rover_step.c
 TARGET = "physplan_rolling_contact"
 #: The kernel's compiler flags. ``-fno-math-errno -fno-trapping-math`` let the compiler vectorise the law's
 #: ``sqrt`` and divisions (with them, GCC 12 left its loop scalar: the kernel was 2x slower than XLA's program);
@@ -78,7 +79,8 @@ def library_path(compiler: str) -> Path:
 
     version = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=False).stdout
     digest = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(FLAGS).encode(), version.encode(), jaxlib.__version__.encode()):
+    sources = [SOURCE.read_bytes(), *(h.read_bytes() for h in HEADERS)]
+    for part in (*sources, " ".join(FLAGS).encode(), version.encode(), jaxlib.__version__.encode()):
         digest.update(part)
     folder = Path(os.environ.get("PHYSPLAN_NATIVE_DIR") or Path.home() / ".cache" / "physplan" / "native")
     return folder / f"contact-{digest.hexdigest()[:16]}.so"

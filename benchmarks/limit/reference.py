@@ -23,6 +23,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "rover_step.c"
+KERNELS = HERE.parents[1] / "mass_net" / "kernels"  # rolling_law.h: the wheel law, shared with the native kernel
 FLAGS = (
     "-O3",
     "-march=native",
@@ -90,7 +91,7 @@ def build(out_dir=None) -> Path:
     """Compile ``rover_step.c`` into a shared library; returns its path."""
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="physplan_limit_"))
     lib = out_dir / "rover_step.so"
-    subprocess.run([compiler(), *FLAGS, str(SOURCE), "-o", str(lib), "-lm"], check=True)
+    subprocess.run([compiler(), *FLAGS, f"-I{KERNELS}", str(SOURCE), "-o", str(lib), "-lm"], check=True)
     return lib
 
 

@@ -17,6 +17,8 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "rolling_law.h" /* mass_net/kernels: the wheel law, shared with the native kernel */
+
 #define LANES 16
 #define MAX_MASSES 32
 #define MAX_WHEELS 8
@@ -51,18 +53,8 @@ typedef struct {
     float r, ux, uy, uz;                                                                               \
     DIRECTION(dx, dy, dz, r, ux, uy, uz)
 
-static inline float fmin1(float a) { return a < 1.0f ? a : 1.0f; }
-
-/* (r, u) of d: vectors.direction, r = sq * rsqrt(sq), u = d * rsqrt(sq), zero at sq = 0 */
-#define DIRECTION(dx, dy, dz, r, ux, uy, uz)                         \
-    do {                                                             \
-        float sq_ = dx * dx + dy * dy + dz * dz;                     \
-        float inv_ = sq_ > 0.0f ? 1.0f / sqrtf(sq_) : 0.0f;          \
-        r = sq_ * inv_;                                              \
-        ux = inv_ * dx;                                              \
-        uy = inv_ * dy;                                              \
-        uz = inv_ * dz;                                              \
-    } while (0)
+/* (r, u) of d: mass_net.vectors.direction (rolling_law.h) */
+#define DIRECTION PHYSPLAN_DIRECTION
 
 static void block_steps(const World *w, float x[3][MAX_MASSES][LANES], float d[3][MAX_MASSES][LANES],
                         int32_t flags[LANES], int32_t bad[LANES], int32_t step0, int32_t steps) {
@@ -186,39 +178,15 @@ static void block_steps(const World *w, float x[3][MAX_MASSES][LANES], float d[3
             for (int j = 0; j < K; ++j) {
                 SIMD for (int l = 0; l < LANES; ++l) {
                     const float *t = &tab[0][0] + order[j][l] * LANES + l;
-                    /* rolling_terms: d = wheel - ball, dv = wheel's velocity, the force on the ball */
-                    float dx = x[0][m][l] - t[0], dy = x[1][m][l] - t[C * LANES], dz = x[2][m][l] - t[2 * C * LANES];
-                    float vx = v[0][m][l], vy = v[1][m][l], vz = v[2][m][l];
-                    float distance = t[3 * C * LANES] + rw;
-                    float r, ux, uy, uz;
-                    DIRECTION(dx, dy, dz, r, ux, uy, uz);
-                    float wv = vx * ux + vy * uy + vz * uz;
-                    float overlap = distance - r;
-                    float pen = overlap > 0.0f ? overlap : 0.0f;
-                    float elastic = kc * pen;
-                    float mag = elastic - zc * wv;
-                    mag = mag > 0.0f ? mag : 0.0f;
-                    float g = mag * (overlap > 0.0f ? 1.0f : 0.0f);
-                    float wt = vx * ux + vy * uy + vz * uz;
-                    float tx = vx - wt * ux, ty = vy - wt * uy, tz = vz - wt * uz;
-                    float ax = x[0][ib][l] - x[0][ia][l], ay = x[1][ib][l] - x[1][ia][l], az = x[2][ib][l] - x[2][ia][l];
-                    float au = ax * ux + ay * uy + az * uz;
-                    float px = ax - au * ux, py = ay - au * uy, pz = az - au * uz;
-                    float pr, ex, ey, ez;
-                    DIRECTION(px, py, pz, pr, ex, ey, ez);
-                    (void)pr;
-                    float ta = tx * ex + ty * ey + tz * ez;
-                    float latx = ta * ex, laty = ta * ey, latz = ta * ez;
-                    float lonx = tx - latx, lony = ty - laty, lonz = tz - latz;
-                    float s_lat, t1x, t1y, t1z, s_lon, t2x, t2y, t2z;
-                    DIRECTION(latx, laty, latz, s_lat, t1x, t1y, t1z);
-                    DIRECTION(lonx, lony, lonz, s_lon, t2x, t2y, t2z);
-                    float lat = g * mu * fmin1(s_lat / veps);
-                    float lon = g * crr * fmin1(s_lon / veps);
-                    /* add(lateral, longitudinal, -g u), then summed over the candidates in order */
-                    fx[l] += lat * t1x + lon * t2x + -g * ux;
-                    fy[l] += lat * t1y + lon * t2y + -g * uy;
-                    fz[l] += lat * t1z + lon * t2z + -g * uz;
+                    /* rolling_terms (mass_net/kernels/rolling_law.h): the force on the ball, summed in order */
+                    float f[3] = {fx[l], fy[l], fz[l]};
+                    physplan_rolling_law(x[0][m][l] - t[0], x[1][m][l] - t[C * LANES], x[2][m][l] - t[2 * C * LANES],
+                                         v[0][m][l], v[1][m][l], v[2][m][l], x[0][ib][l] - x[0][ia][l],
+                                         x[1][ib][l] - x[1][ia][l], x[2][ib][l] - x[2][ia][l], t[3 * C * LANES] + rw, kc,
+                                         zc, mu, crr, veps, f);
+                    fx[l] = f[0];
+                    fy[l] = f[1];
+                    fz[l] = f[2];
                 }
             }
             SIMD for (int l = 0; l < LANES; ++l) {

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "rolling_law.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -19,19 +20,6 @@ namespace {
 constexpr int kLanes = 16;
 constexpr int kMaxCapacity = 64;
 constexpr int kMaxNearest = 16;
-
-// (r, u) of d: mass_net.vectors.direction, r = sq * rsqrt(sq), u = rsqrt(sq) d, zero at sq = 0
-#define DIRECTION(dx, dy, dz, r, ux, uy, uz)                  \
-  do {                                                        \
-    float sq_ = dx * dx + dy * dy + dz * dz;                  \
-    float inv_ = sq_ > 0.0f ? 1.0f / std::sqrt(sq_) : 0.0f;   \
-    r = sq_ * inv_;                                           \
-    ux = inv_ * dx;                                           \
-    uy = inv_ * dy;                                           \
-    uz = inv_ * dz;                                           \
-  } while (0)
-
-inline float Min1(float a) { return a < 1.0f ? a : 1.0f; }
 
 struct Law {
   float stiffness, damping, friction, rolling, slip_velocity;
@@ -115,36 +103,13 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
   for (int j = 0; j < K; ++j) {
 #pragma omp simd
     for (int l = 0; l < kLanes; ++l) {
-      float dx = px[l] - sel[j][0][l], dy = py[l] - sel[j][1][l], dz = pz[l] - sel[j][2][l];
-      float vx = vx_[l], vy = vy_[l], vz = vz_[l];
-      float distance = sel[j][3][l] + radius;
-      float r, ux, uy, uz;
-      DIRECTION(dx, dy, dz, r, ux, uy, uz);
-      float wv = vx * ux + vy * uy + vz * uz;
-      float overlap = distance - r;
-      float pen = overlap > 0.0f ? overlap : 0.0f;
-      float mag = law.stiffness * pen - law.damping * wv;
-      mag = mag > 0.0f ? mag : 0.0f;
-      float g = mag * (overlap > 0.0f ? 1.0f : 0.0f);
-      float tx = vx - wv * ux, ty = vy - wv * uy, tz = vz - wv * uz;
-      float axx = ax_[l], axy = ay_[l], axz = az_[l];
-      float au = axx * ux + axy * uy + axz * uz;
-      float qx = axx - au * ux, qy = axy - au * uy, qz = axz - au * uz;
-      float qr, ex, ey, ez;
-      DIRECTION(qx, qy, qz, qr, ex, ey, ez);
-      (void)qr;
-      float ta = tx * ex + ty * ey + tz * ez;
-      float latx = ta * ex, laty = ta * ey, latz = ta * ez;
-      float lonx = tx - latx, lony = ty - laty, lonz = tz - latz;
-      float s_lat, t1x, t1y, t1z, s_lon, t2x, t2y, t2z;
-      DIRECTION(latx, laty, latz, s_lat, t1x, t1y, t1z);
-      DIRECTION(lonx, lony, lonz, s_lon, t2x, t2y, t2z);
-      float lat = g * law.friction * Min1(s_lat / law.slip_velocity);
-      float lon = g * law.rolling * Min1(s_lon / law.slip_velocity);
-      fx[l] += lat * t1x + lon * t2x + -g * ux;
-      fy[l] += lat * t1y + lon * t2y + -g * uy;
-      fz[l] += lat * t1z + lon * t2z + -g * uz;
-      gs[l] += g;
+      float f[3] = {fx[l], fy[l], fz[l]};
+      gs[l] += physplan_rolling_law(px[l] - sel[j][0][l], py[l] - sel[j][1][l], pz[l] - sel[j][2][l], vx_[l],
+                                    vy_[l], vz_[l], ax_[l], ay_[l], az_[l], sel[j][3][l] + radius, law.stiffness,
+                                    law.damping, law.friction, law.rolling, law.slip_velocity, f);
+      fx[l] = f[0];
+      fy[l] = f[1];
+      fz[l] = f[2];
     }
   }
   for (int l = 0; l < nl; ++l) {
