@@ -195,17 +195,28 @@ def _median(values):
 
 
 def summarize(lines):
-    """One ``{"case": "suite", ...}`` line per method (and spread, where a sweep ran several) from the run lines."""
+    """One ``{"case": "suite", ...}`` line per method, spread and budget (a sweep or a longer budget apart).
+
+    The rollout medians count a run that never got there as infinitely many
+    (``None`` when half the runs did not). ``median_wall_warm_s`` is the
+    median warm wall to the first success over the runs that had one; it
+    flatters a method that succeeds only on easy starts, so
+    ``median_wall_stable_warm_s`` counts a warm run that never reached a
+    stable success as infinitely long (the figure a user waiting on every
+    start sees).
+    """
     runs = [line for line in lines if line.get("case") == "run"]
     out = []
-    for method, spread in dict.fromkeys((line["method"], line.get("spread")) for line in runs):
-        mine = [r for r in runs if r["method"] == method and r.get("spread") == spread]
+    groups = dict.fromkeys((line["method"], line.get("spread"), line["budget"]) for line in runs)
+    for method, spread, budget in groups:
+        mine = [r for r in runs if (r["method"], r.get("spread"), r["budget"]) == (method, spread, budget)]
         first = [math.inf if r["rollouts_first"] is None else r["rollouts_first"] for r in mine]
         steady = [math.inf if r["rollouts_stable"] is None else r["rollouts_stable"] for r in mine]
         med_first, iqr_first = _quartiles(first)
         med_stable, iqr_stable = _quartiles(steady)
         warm = [r["wall_first_s"] for r in mine if r["cache"] == "warm" and r["wall_first_s"] is not None]
         cold = [r["wall_first_s"] for r in mine if r["cache"] == "cold" and r["wall_first_s"] is not None]
+        warm_stable = [_or_inf(r["wall_stable_s"]) for r in mine if r["cache"] == "warm"]
         out.append(
             {
                 "case": "suite",
@@ -214,7 +225,8 @@ def summarize(lines):
                 "size": mine[0]["size"],
                 "spread": spread,
                 "runs": len(mine),
-                "budget": mine[0]["budget"],
+                "seeds": sorted({r["seed"] for r in mine}),
+                "budget": budget,
                 "median_rollouts_first": med_first,
                 "iqr_rollouts_first": iqr_first,
                 "median_rollouts_stable": med_stable,
@@ -223,8 +235,13 @@ def summarize(lines):
                 "first_success_fraction": sum(r["rollouts_first"] is not None for r in mine) / len(mine),
                 "median_wall_warm_s": _median(warm),
                 "median_wall_cold_s": _median(cold),
+                "median_wall_stable_warm_s": _quartiles(warm_stable)[0],
                 "warm_runs_with_success": len(warm),
                 "cold_runs_with_success": len(cold),
             }
         )
     return out
+
+
+def _or_inf(value):
+    return math.inf if value is None else value
