@@ -132,6 +132,8 @@ def run_case(scn, method, initial, seed, budget, spread=None):
         "rollouts_stable": res.first_stable_rollouts,
         "wall_first_s": res.first_success_wall_s,
         "wall_stable_s": res.first_stable_wall_s,
+        "cpu_first_s": res.first_success_cpu_s,
+        "cpu_stable_s": res.first_stable_cpu_s,
         "rollouts": res.rollouts,
         "wall_s": round(time.perf_counter() - t0, 2),
         "compile_s": round(res.compile_s, 2),
@@ -203,7 +205,9 @@ def summarize(lines):
     flatters a method that succeeds only on easy starts, so
     ``median_wall_stable_warm_s`` counts a warm run that never reached a
     stable success as infinitely long (the figure a user waiting on every
-    start sees).
+    start sees), and ``median_cpu_stable_warm_s`` is the same in CPU
+    seconds, which stays fair on a shared machine (over the runs that
+    recorded them).
     """
     runs = [line for line in lines if line.get("case") == "run"]
     out = []
@@ -217,6 +221,7 @@ def summarize(lines):
         warm = [r["wall_first_s"] for r in mine if r["cache"] == "warm" and r["wall_first_s"] is not None]
         cold = [r["wall_first_s"] for r in mine if r["cache"] == "cold" and r["wall_first_s"] is not None]
         warm_stable = [_or_inf(r["wall_stable_s"]) for r in mine if r["cache"] == "warm"]
+        cpu_stable = [_or_inf(r["cpu_stable_s"]) for r in mine if r["cache"] == "warm" and "cpu_stable_s" in r]
         out.append(
             {
                 "case": "suite",
@@ -236,6 +241,7 @@ def summarize(lines):
                 "median_wall_warm_s": _median(warm),
                 "median_wall_cold_s": _median(cold),
                 "median_wall_stable_warm_s": _quartiles(warm_stable)[0],
+                "median_cpu_stable_warm_s": _quartiles(cpu_stable)[0],  # the runs that timed their CPU seconds
                 "warm_runs_with_success": len(warm),
                 "cold_runs_with_success": len(cold),
             }

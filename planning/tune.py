@@ -78,6 +78,8 @@ class TuneResult:
     first_success_wall_s: float | None = None
     first_stable_rollouts: int | None = None  # the first stable iterate (tune_methods.Tracker.is_stable)
     first_stable_wall_s: float | None = None
+    first_success_cpu_s: float | None = None  # CPU seconds of this process (all threads) to the first success
+    first_stable_cpu_s: float | None = None
     check_rollouts: int = 0  # exact rollouts of the stability checks, not in ``rollouts``
 
     def report(self) -> dict:
@@ -456,6 +458,8 @@ def tune(
         first_success_wall_s=None if first is None else first[1],
         first_stable_rollouts=None if steady is None else steady[0],
         first_stable_wall_s=None if steady is None else steady[1],
+        first_success_cpu_s=None if first is None else first[2],
+        first_stable_cpu_s=None if steady is None else steady[2],
         check_rollouts=tracker.check_rollouts,
     )
 

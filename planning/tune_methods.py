@@ -139,6 +139,7 @@ class Tracker:
         self._jitters = None
         self._checked = (None, False)  # (the metrics last checked, their verdict)
         self.t0 = time.perf_counter()
+        self.cpu0 = time.process_time()  # this process's CPU seconds (all threads): fair on a shared machine
         self.progress = progress
 
     def judge(self, placements):
@@ -193,7 +194,7 @@ class Tracker:
             key = (not ok[k], -float(chance[k]), float(finite[k]))  # a success, then the likeliest, then the loss
             if self.best is None or key < self.best[:3]:
                 self.best = (*key, np.array(placements[k]), metrics[k])
-        now = (self.rollouts, time.perf_counter() - self.t0)
+        now = (self.rollouts, time.perf_counter() - self.t0, time.process_time() - self.cpu0)
         if ok.any() and self.first_success is None:
             self.first_success = now
         if self.first_stable is None and self.is_stable(metrics):
