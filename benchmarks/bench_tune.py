@@ -296,6 +296,8 @@ def suite_main(argv):
         methods = args.methods.split(",")
         spreads = (None,) if args.spread is None else tuple(float(v) for v in args.spread.split(","))
         seeds = int(args.seeds) if "," not in args.seeds else [int(v) for v in args.seeds.split(",")]
+        if isinstance(seeds, int) and seeds < 1:  # "--seeds 0" is a count of none, not seed 0: say so
+            parser.error(f"--seeds {args.seeds}: a count of seeds must be at least 1 (seed 0 alone: --seeds 1)")
         tune_suite.run_suite(
             scenarios, names, args.starts, seeds, args.budget, methods, emit, args.first_start, spreads
         )
