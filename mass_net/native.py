@@ -17,14 +17,21 @@ depend on its batch (bitwise). It differs from the XLA path by rounding only
 ``-ffp-contract=off``), about 1e-6 of the positions after 100 steps of rover6
 on hills.
 
-**Building.** The first use compiles the source with the system's C++
-compiler (``$CXX``, else ``c++``/``g++``) against jaxlib's FFI headers
-(``jax.ffi.include_dir()``), ``-O3 -march=native``, into
-``$PHYSPLAN_NATIVE_DIR`` (default ``~/.cache/physplan/native``), one library
-per source, flags, compiler and jaxlib version (written atomically, so
-concurrent processes are safe), and registers it with XLA. Without a
-compiler, :func:`available` is false, :func:`reason` says why, and the
-contact warns once and runs its XLA path.
+**Building.** The kernels, every ``mass_net/kernels/*.cc`` (one XLA FFI handler
+each, or more; :data:`HANDLERS` names them), are compiled into one library
+with the flags of :mod:`mass_net.kernel_sources`, against jaxlib's FFI headers
+(``jax.ffi.include_dir()``). ``pip install`` builds them (scikit-build-core,
+``CMakeLists.txt``) into the extension module ``mass_net._kernels``, which
+hands XLA each handler as a capsule; that module runs while it was built from
+the sources beside it (its digest of sources and flags is theirs). Where it is
+missing (an install without a compiler, a source tree on ``PYTHONPATH``) or
+stale (an editable install whose kernel was edited since), the first use
+compiles them with the system's C++ compiler (``$CXX``, else
+``c++``/``g++``/``clang++``) into ``$PHYSPLAN_NATIVE_DIR`` (default
+``~/.cache/physplan/native``), one library per digest, compiler and jaxlib
+version (written atomically, so concurrent processes are safe). Without
+either, :func:`available` is false, :func:`reason` says why, and the contact
+warns once and runs its XLA path. :func:`origin` says which library runs.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import importlib
 import os
 import shutil
 import subprocess
@@ -43,27 +51,35 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["FLAGS", "SOURCE", "TARGET", "available", "export", "library_path", "reason", "rolling_contact"]
+from mass_net import kernel_sources
+from mass_net.kernel_sources import COMPILE_FLAGS, KERNELS
 
-SOURCE = Path(__file__).resolve().parent / "kernels" / "contact.cc"
-HEADERS = (SOURCE.parent / "rolling_law.h",)  # the wheel law, shared with benchmarks/limit/rover_step.c
+__all__ = [
+    "FLAGS",
+    "HANDLERS",
+    "SOURCE",
+    "TARGET",
+    "available",
+    "export",
+    "library_path",
+    "origin",
+    "reason",
+    "rolling_contact",
+]
+
+SOURCE = KERNELS / "contact.cc"  # the rolling contact's kernel; it includes rolling_law.h (shared with the C limit)
 TARGET = "physplan_rolling_contact"
-#: The kernel's compiler flags. ``-fno-math-errno -fno-trapping-math`` let the compiler vectorise the law's
-#: ``sqrt`` and divisions (with them, GCC 12 left its loop scalar: the kernel was 2x slower than XLA's program);
-#: ``-ffp-contract=off`` keeps every product rounded as the source writes it.
-FLAGS = (
-    "-O3",
-    "-march=native",
-    "-mprefer-vector-width=512",
-    "-fopenmp-simd",
-    "-fno-math-errno",
-    "-fno-trapping-math",
-    "-ffp-contract=off",
-    "-std=c++17",
-    "-shared",
-    "-fPIC",
-    "-w",
-)
+#: Every kernel's XLA FFI target and the symbol of its handler (``XLA_FFI_DEFINE_HANDLER_SYMBOL``) in the
+#: library of all ``mass_net/kernels/*.cc``: the loader registers each one (tests/test_native.py checks that
+#: every handler of the sources is here).
+HANDLERS = {TARGET: "PhysplanRollingContact"}
+#: The first-use build's flags: the kernels' (:data:`mass_net.kernel_sources.COMPILE_FLAGS`) and a shared library's.
+FLAGS = (*COMPILE_FLAGS, "-shared", "-fPIC")
+INSTALLED = "mass_net._kernels"  # the extension module built at install (CMakeLists.txt)
+
+
+class _Unavailable(Exception):
+    """The kernels cannot run here; the message says why."""
 
 
 def _compiler() -> str | None:
@@ -74,56 +90,109 @@ def _compiler() -> str | None:
 
 
 def library_path(compiler: str) -> Path:
-    """Where the library built by ``compiler`` lives: named by a digest of the source, flags, compiler, jaxlib."""
+    """Where the first-use library built by ``compiler`` lives: named by the sources' and flags' digest, the
+    compiler's version and jaxlib's."""
     import jaxlib
 
     version = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=False).stdout
     digest = hashlib.sha256()
-    sources = [SOURCE.read_bytes(), *(h.read_bytes() for h in HEADERS)]
-    for part in (*sources, " ".join(FLAGS).encode(), version.encode(), jaxlib.__version__.encode()):
-        digest.update(part)
+    for part in (kernel_sources.digest(), " ".join(FLAGS), version, jaxlib.__version__):
+        digest.update(part.encode())
     folder = Path(os.environ.get("PHYSPLAN_NATIVE_DIR") or Path.home() / ".cache" / "physplan" / "native")
-    return folder / f"contact-{digest.hexdigest()[:16]}.so"
+    return folder / f"kernels-{digest.hexdigest()[:16]}.so"
 
 
 def _build(compiler: str, target: Path) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
+    sources = kernel_sources.sources()
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [compiler, *FLAGS, f"-I{jax.ffi.include_dir()}", str(SOURCE), "-o", str(out)]
+        cmd = [compiler, *FLAGS, f"-I{jax.ffi.include_dir()}", *map(str, sources), "-o", str(out)]
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if done.returncode != 0:
-            raise RuntimeError(f"{Path(compiler).name} failed on {SOURCE.name}: {done.stderr.strip()[-400:]}")
+            names = ", ".join(s.name for s in sources)
+            raise RuntimeError(f"{Path(compiler).name} failed on {names}: {done.stderr.strip()[-400:]}")
         os.replace(out, target)  # atomic: a concurrent build of the same library writes the same bytes
 
 
-@functools.cache
-def _load() -> str | None:
-    """Build (once) and register the kernel; ``None`` when it is ready, else the reason it is not."""
-    if jax.default_backend() != "cpu":
-        return f"the native contact is a CPU kernel; the backend is {jax.default_backend()}"
+def _installed_module():
+    """The extension module built at install, or ``None`` (an install without a compiler, a source tree)."""
+    try:
+        return importlib.import_module(INSTALLED)
+    except ImportError:
+        return None
+
+
+def _installed() -> tuple[dict, str]:
+    """The install's capsules, symbol -> capsule, and their origin, while built from these sources and flags."""
+    module = _installed_module()
+    if module is None:
+        raise _Unavailable(f"{INSTALLED} was not built at install")
+    if getattr(module, "DIGEST", None) != kernel_sources.digest():
+        raise _Unavailable(f"{INSTALLED} is stale: built from other kernel sources or flags than these")
+    return dict(module.HANDLERS), f"{INSTALLED} (built at install): {module.__file__}"
+
+
+def _first_use() -> tuple[dict, str]:
+    """The capsules of the first-use library (built now if it is not yet) and its origin."""
     compiler = _compiler()
     if compiler is None:
-        return "no C++ compiler found ($CXX, c++, g++ or clang++)"
+        raise _Unavailable("no C++ compiler found ($CXX, c++, g++ or clang++)")
     try:
         path = library_path(compiler)
         if not path.is_file():
             _build(compiler, path)
         library = ctypes.cdll.LoadLibrary(str(path))
-        jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(library.PhysplanRollingContact), platform="cpu")
-    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-        return f"the native contact could not be built or loaded: {exc}"
-    return None
+        capsules = {symbol: jax.ffi.pycapsule(getattr(library, symbol)) for symbol in HANDLERS.values()}
+    except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as exc:
+        raise _Unavailable(f"the native kernels could not be built or loaded: {exc}") from exc
+    return capsules, f"first-use build: {path}"
+
+
+def _library() -> tuple[dict, str]:
+    """The kernels' capsules and where they come from: the install's module where it is current, else the
+    first-use build; :class:`_Unavailable` when neither can run."""
+    try:
+        return _installed()
+    except _Unavailable as not_installed:
+        try:
+            return _first_use()
+        except _Unavailable as exc:
+            raise _Unavailable(f"{exc} ({not_installed})") from exc
+
+
+@functools.cache
+def _load() -> tuple[str | None, str | None]:
+    """Find (build, once) and register every kernel: ``(origin, None)`` when they are ready, else
+    ``(None, reason)``."""
+    if jax.default_backend() != "cpu":
+        return None, f"the native contact is a CPU kernel; the backend is {jax.default_backend()}"
+    try:
+        capsules, where = _library()
+        missing = [symbol for symbol in HANDLERS.values() if symbol not in capsules]
+        if missing:
+            raise _Unavailable(f"{where} lacks the handlers {', '.join(missing)}")
+        for target, symbol in HANDLERS.items():
+            jax.ffi.register_ffi_target(target, capsules[symbol], platform="cpu")
+    except _Unavailable as exc:
+        return None, str(exc)
+    return where, None
+
+
+def origin() -> str | None:
+    """Which library runs the kernels (the install's module or the first-use build, and its file); ``None``
+    where they cannot run (:func:`reason`)."""
+    return _load()[0]
 
 
 def reason() -> str | None:
     """Why the native kernel cannot run here (``None``: it can)."""
-    return _load()
+    return _load()[1]
 
 
 def available() -> bool:
     """Whether the native kernel is built and registered (building it on the first call)."""
-    return _load() is None
+    return _load()[1] is None
 
 
 @functools.cache
@@ -136,7 +205,7 @@ def export(fn, *args):
     """``jax.export.export(jax.jit(fn))(*args)`` allowing the kernel's custom call: a program that runs it can be
     serialized (the cache folder's programs, :mod:`planning.cache`); it runs where the kernel is registered
     (this module builds and registers it on import of a world that uses it)."""
-    checks = [jax.export.DisabledSafetyCheck.custom_call(TARGET)]
+    checks = [jax.export.DisabledSafetyCheck.custom_call(target) for target in HANDLERS]
     return jax.export.export(jax.jit(fn), disabled_checks=checks)(*args)
 
 

@@ -10,6 +10,8 @@ A rollout's bits do not depend on its batch.
 
 from __future__ import annotations
 
+import re
+import types
 import warnings
 
 import jax
@@ -17,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mass_net import NetworkBuilder, batch_rollout, contacts, native, terrain, vehicles
+from mass_net import NetworkBuilder, batch_rollout, contacts, kernel_sources, native, terrain, vehicles
 
 pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernel unavailable: {native.reason()}")
 
@@ -127,10 +129,11 @@ def test_the_gradient_is_the_xla_paths(worlds, settled):
 
 def test_without_a_compiler_the_contact_warns_once_and_runs_its_xla_path(monkeypatch, worlds):
     monkeypatch.setattr(native, "_compiler", lambda: None)
+    monkeypatch.setattr(native, "_installed_module", lambda: None)  # an install that could not build them either
     native._load.cache_clear()
     native.warn_unavailable.cache_clear()
     try:
-        assert not native.available() and "compiler" in native.reason()
+        assert not native.available() and "compiler" in native.reason() and native.origin() is None
         x = jnp.zeros((3, 30, 4), jnp.float32)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -142,3 +145,37 @@ def test_without_a_compiler_the_contact_warns_once_and_runs_its_xla_path(monkeyp
         native._load.cache_clear()
         native.warn_unavailable.cache_clear()
         assert native.available()
+
+
+def test_the_loader_prefers_the_installed_module_and_builds_anew_where_it_is_stale(monkeypatch):
+    """The module built at install runs while its digest is the sources' and flags'; an edited kernel (a stale
+    digest) is built on first use, and without a compiler it does not run at all: never the old code."""
+    capsule = object()
+    fresh = types.SimpleNamespace(
+        DIGEST=kernel_sources.digest(), HANDLERS={"PhysplanRollingContact": capsule}, __file__="/x/_kernels.so"
+    )
+    monkeypatch.setattr(native, "_installed_module", lambda: fresh)
+    capsules, where = native._library()
+    assert capsules["PhysplanRollingContact"] is capsule and where.startswith(native.INSTALLED)
+    monkeypatch.setattr(fresh, "DIGEST", "0" * 64)  # built before the last edit of a kernel
+    capsules, where = native._library()
+    assert capsules["PhysplanRollingContact"] is not capsule and where.startswith("first-use build")
+    monkeypatch.setattr(native, "_compiler", lambda: None)
+    with pytest.raises(native._Unavailable, match="stale"):
+        native._library()
+
+
+def test_every_handler_of_the_kernels_is_registered_from_the_installed_module_where_it_is_current():
+    """Each ``XLA_FFI_DEFINE_HANDLER_SYMBOL`` of ``mass_net/kernels/*.cc`` has its target in native.HANDLERS;
+    a module built at install (``pip install``) has them all and runs while its digest is the sources'."""
+    found = {
+        name
+        for path in kernel_sources.sources()
+        for name in re.findall(r"XLA_FFI_DEFINE_HANDLER_SYMBOL\(\s*(\w+)", path.read_text())
+    }
+    assert found and found == set(native.HANDLERS.values())
+    module = native._installed_module()
+    if module is not None:  # an install built it; an editable one whose kernels were edited since builds anew
+        current = module.DIGEST == kernel_sources.digest()
+        assert native.origin().startswith(native.INSTALLED if current else "first-use build")
+        assert set(module.HANDLERS) >= found or not current
