@@ -7,10 +7,25 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 # physplan's CLI keeps compiled programs on disk: the suite's go to a folder of its own, not the user's
 os.environ.setdefault("PHYSPLAN_CACHE_DIR", os.path.join(tempfile.mkdtemp(prefix="physplan-test-cache-")))
 
+from pathlib import Path
+
 import jax
 import pytest
 
+import mass_net
 from planning import cache
+
+# An editable install (scikit-build-core's import redirect) comes before PYTHONPATH: a run that names this
+# checkout on PYTHONPATH but imports another checkout's packages stops here instead of testing that code.
+ROOT = Path(__file__).resolve().parent.parent
+if any(Path(p).resolve() == ROOT for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p) and (
+    ROOT not in Path(mass_net.__file__).resolve().parents
+):
+    pytest.exit(
+        f"PYTHONPATH names {ROOT} but mass_net comes from {mass_net.__file__} (an editable install of that "
+        "checkout comes first): run this one in a virtual environment of its own",
+        returncode=4,
+    )
 
 # The persistent compilation cache on from the start, in the suite's own folder: a program compiled by one test
 # (a world's settling, an evaluator's rollout) is loaded by the next that builds the same, in either worker. The
