@@ -158,8 +158,10 @@ def test_the_loader_prefers_the_installed_module_and_builds_anew_where_it_is_sta
     capsules, where = native._library()
     assert capsules["PhysplanRollingContact"] is capsule and where.startswith(native.INSTALLED)
     monkeypatch.setattr(fresh, "DIGEST", "0" * 64)  # built before the last edit of a kernel
-    capsules, where = native._library()
-    assert capsules["PhysplanRollingContact"] is not capsule and where.startswith("first-use build")
+    rebuilt = ({"PhysplanRollingContact": object()}, "first-use build: (not compiled by this test)")
+    with monkeypatch.context() as m:
+        m.setattr(native, "_first_use", lambda: rebuilt)
+        assert native._library() is rebuilt
     monkeypatch.setattr(native, "_compiler", lambda: None)
     with pytest.raises(native._Unavailable, match="stale"):
         native._library()
