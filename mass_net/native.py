@@ -60,6 +60,7 @@ __all__ = [
     "SOURCE",
     "TARGET",
     "available",
+    "compiler",
     "export",
     "library_path",
     "origin",
@@ -82,7 +83,8 @@ class _Unavailable(Exception):
     """The kernels cannot run here; the message says why."""
 
 
-def _compiler() -> str | None:
+def compiler() -> str | None:
+    """The C++ compiler a first-use build runs (``$CXX``, else ``c++``, ``g++``, ``clang++``), ``None`` if none."""
     for name in (os.environ.get("CXX"), "c++", "g++", "clang++"):
         if name and shutil.which(name):
             return shutil.which(name)
@@ -135,13 +137,13 @@ def _installed() -> tuple[dict, str]:
 
 def _first_use() -> tuple[dict, str]:
     """The capsules of the first-use library (built now if it is not yet) and its origin."""
-    compiler = _compiler()
-    if compiler is None:
+    cxx = compiler()
+    if cxx is None:
         raise _Unavailable("no C++ compiler found ($CXX, c++, g++ or clang++)")
     try:
-        path = library_path(compiler)
+        path = library_path(cxx)
         if not path.is_file():
-            _build(compiler, path)
+            _build(cxx, path)
         library = ctypes.cdll.LoadLibrary(str(path))
         capsules = {symbol: jax.ffi.pycapsule(getattr(library, symbol)) for symbol in HANDLERS.values()}
     except (OSError, RuntimeError, AttributeError, subprocess.SubprocessError) as exc:

@@ -21,7 +21,16 @@ import pytest
 
 from mass_net import NetworkBuilder, batch_rollout, contacts, kernel_sources, native, terrain, vehicles
 
-pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernel unavailable: {native.reason()}")
+# skipped only where there is nothing to build the kernels with; with a compiler, a kernel that fails to build
+# fails test_the_kernels_build_where_there_is_a_compiler (an install's failed build falls back silently)
+pytestmark = pytest.mark.skipif(
+    not native.available() and native.compiler() is None, reason=f"native kernel unavailable: {native.reason()}"
+)
+
+
+def test_the_kernels_build_where_there_is_a_compiler():
+    assert native.available(), native.reason()
+
 
 RADIUS = 0.15
 
@@ -128,7 +137,7 @@ def test_the_gradient_is_the_xla_paths(worlds, settled):
 
 
 def test_without_a_compiler_the_contact_warns_once_and_runs_its_xla_path(monkeypatch, worlds):
-    monkeypatch.setattr(native, "_compiler", lambda: None)
+    monkeypatch.setattr(native, "compiler", lambda: None)
     monkeypatch.setattr(native, "_installed_module", lambda: None)  # an install that could not build them either
     native._load.cache_clear()
     native.warn_unavailable.cache_clear()
@@ -162,7 +171,7 @@ def test_the_loader_prefers_the_installed_module_and_builds_anew_where_it_is_sta
     with monkeypatch.context() as m:
         m.setattr(native, "_first_use", lambda: rebuilt)
         assert native._library() is rebuilt
-    monkeypatch.setattr(native, "_compiler", lambda: None)
+    monkeypatch.setattr(native, "compiler", lambda: None)
     with pytest.raises(native._Unavailable, match="stale"):
         native._library()
 
