@@ -17,6 +17,14 @@ depend on its batch (bitwise). It differs from the XLA path by rounding only
 ``-ffp-contract=off``), about 1e-6 of the positions after 100 steps of rover6
 on hills.
 
+:class:`~planning.obstacles.GeneralizedObstacles` built with ``native=True``
+(the planar train's contact: its hull balls against the channel's border
+balls and the rocks) runs its exact buttress law through the custom call of
+``mass_net/kernels/obstacles.cc`` (:func:`obstacle_forces`), which rounds as
+XLA CPU's program does (the hardware ``rsqrt`` estimate and one Newton step,
+FMAs where LLVM contracts them): on an x86 CPU with AVX2 and FMA its forces
+are XLA's to the bit.
+
 **Building.** The first use compiles the source with the system's C++
 compiler (``$CXX``, else ``c++``/``g++``) against jaxlib's FFI headers
 (``jax.ffi.include_dir()``), ``-O3 -march=native``, into
@@ -43,11 +51,30 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["FLAGS", "SOURCE", "TARGET", "available", "export", "library_path", "reason", "rolling_contact"]
+__all__ = [
+    "FLAGS",
+    "OBSTACLES_TARGET",
+    "SOURCE",
+    "TARGET",
+    "available",
+    "export",
+    "library_path",
+    "obstacle_forces",
+    "reason",
+    "rolling_contact",
+]
 
 SOURCE = Path(__file__).resolve().parent / "kernels" / "contact.cc"
 HEADERS = (SOURCE.parent / "rolling_law.h",)  # the wheel law, shared with benchmarks/limit/rover_step.c
 TARGET = "physplan_rolling_contact"
+#: The generalized obstacles' buttress law (the planar train's contact), :func:`obstacle_forces`.
+OBSTACLES_SOURCE = SOURCE.parent / "obstacles.cc"
+OBSTACLES_TARGET = "physplan_obstacles"
+#: Every kernel the first use builds and registers: (source, handler symbol, FFI target).
+KERNELS = (
+    (SOURCE, "PhysplanRollingContact", TARGET),
+    (OBSTACLES_SOURCE, "PhysplanObstacles", OBSTACLES_TARGET),
+)
 #: The kernel's compiler flags. ``-fno-math-errno -fno-trapping-math`` let the compiler vectorise the law's
 #: ``sqrt`` and divisions (with them, GCC 12 left its loop scalar: the kernel was 2x slower than XLA's program);
 #: ``-ffp-contract=off`` keeps every product rounded as the source writes it.
@@ -73,27 +100,28 @@ def _compiler() -> str | None:
     return None
 
 
-def library_path(compiler: str) -> Path:
-    """Where the library built by ``compiler`` lives: named by a digest of the source, flags, compiler, jaxlib."""
+def library_path(compiler: str, source: Path = SOURCE) -> Path:
+    """Where the library of ``source`` built by ``compiler`` lives: named by a digest of the source, flags, compiler,
+    jaxlib."""
     import jaxlib
 
     version = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=False).stdout
     digest = hashlib.sha256()
-    sources = [SOURCE.read_bytes(), *(h.read_bytes() for h in HEADERS)]
+    sources = [source.read_bytes(), *(h.read_bytes() for h in HEADERS)]
     for part in (*sources, " ".join(FLAGS).encode(), version.encode(), jaxlib.__version__.encode()):
         digest.update(part)
     folder = Path(os.environ.get("PHYSPLAN_NATIVE_DIR") or Path.home() / ".cache" / "physplan" / "native")
-    return folder / f"contact-{digest.hexdigest()[:16]}.so"
+    return folder / f"{source.stem}-{digest.hexdigest()[:16]}.so"
 
 
-def _build(compiler: str, target: Path) -> None:
+def _build(compiler: str, target: Path, source: Path = SOURCE) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [compiler, *FLAGS, f"-I{jax.ffi.include_dir()}", str(SOURCE), "-o", str(out)]
+        cmd = [compiler, *FLAGS, f"-I{jax.ffi.include_dir()}", str(source), "-o", str(out)]
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if done.returncode != 0:
-            raise RuntimeError(f"{Path(compiler).name} failed on {SOURCE.name}: {done.stderr.strip()[-400:]}")
+            raise RuntimeError(f"{Path(compiler).name} failed on {source.name}: {done.stderr.strip()[-400:]}")
         os.replace(out, target)  # atomic: a concurrent build of the same library writes the same bytes
 
 
@@ -106,11 +134,12 @@ def _load() -> str | None:
     if compiler is None:
         return "no C++ compiler found ($CXX, c++, g++ or clang++)"
     try:
-        path = library_path(compiler)
-        if not path.is_file():
-            _build(compiler, path)
-        library = ctypes.cdll.LoadLibrary(str(path))
-        jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(library.PhysplanRollingContact), platform="cpu")
+        for source, symbol, target in KERNELS:
+            path = library_path(compiler, source)
+            if not path.is_file():
+                _build(compiler, path, source)
+            library = ctypes.cdll.LoadLibrary(str(path))
+            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(library, symbol)), platform="cpu")
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         return f"the native contact could not be built or loaded: {exc}"
     return None
@@ -136,7 +165,7 @@ def export(fn, *args):
     """``jax.export.export(jax.jit(fn))(*args)`` allowing the kernel's custom call: a program that runs it can be
     serialized (the cache folder's programs, :mod:`planning.cache`); it runs where the kernel is registered
     (this module builds and registers it on import of a world that uses it)."""
-    checks = [jax.export.DisabledSafetyCheck.custom_call(TARGET)]
+    checks = [jax.export.DisabledSafetyCheck.custom_call(target) for _, _, target in KERNELS]
     return jax.export.export(jax.jit(fn), disabled_checks=checks)(*args)
 
 
@@ -175,4 +204,30 @@ def rolling_contact(xw, vw, axle, cells, rows, radii, *, nearest, law):
         friction=np.float32(law["friction"]),
         rolling=np.float32(law["rolling_resistance"]),
         slip_velocity=np.float32(law["slip_velocity"]),
+    )
+
+
+def obstacle_forces(xw, vw, cells, table, centers, radii, hull_radii, law):
+    """The force on each hull ball ``(2, n_hull, *batch)`` (N) of the native kernel of the generalized obstacles.
+
+    Args:
+      xw, vw: ``(2, n_hull, *batch)`` float32 horizontal positions and velocities of the hull balls.
+      cells: ``(n_hull, *batch)`` int32, each hull ball's cell of the obstacles' grid (its outside row off it).
+      table: ``(n_cells + 1, capacity)`` int32, the grid's candidate lists (the padding index: the far ball).
+      centers, radii: ``(2, n_balls + 1)`` and ``(n_balls + 1,)`` float32, the obstacle balls and the far ball.
+      hull_radii: ``(n_hull,)`` float32.
+      law: ``(3,)`` float32: the buttress law's stiffness (N/m), damping (N*s/m) and the safety distance (m).
+    """
+    out = jax.ShapeDtypeStruct(xw.shape, jnp.float32)
+    call = jax.ffi.ffi_call(OBSTACLES_TARGET, out, vmap_method="sequential")
+    f32 = jnp.float32
+    return call(
+        xw,
+        vw,
+        cells.astype(jnp.int32),
+        table.astype(jnp.int32),
+        centers.astype(f32),
+        radii.astype(f32),
+        jnp.asarray(hull_radii, f32),
+        jnp.asarray(law, f32),
     )

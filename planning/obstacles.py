@@ -27,11 +27,13 @@ import copy
 import itertools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
 from mass_net import laws, vectors
+from mass_net import native as native_lib
 from mass_net import network as network_lib
 from mass_net.contact_grid import IN_RANGE, ContactGrid
 from mass_net.integrate import FLAG_CONTACT_OVERFLOW
@@ -153,6 +155,8 @@ class GeneralizedObstacles:
       dim: 2 or 3 (in 3-D the force is horizontal).
       capacity: candidates per grid cell (default: what the densest cell needs).
       max_touching: obstacle balls one hull ball may press at once, for the stability check.
+      native: run the exact law in float32 through the CPU kernel of :mod:`mass_net.native` where it can
+        (:meth:`runs_native`); the XLA path otherwise, with one warning when the kernel cannot be built here.
     """
 
     def __init__(
@@ -172,6 +176,7 @@ class GeneralizedObstacles:
         capacity=None,
         cell_size=None,
         max_touching=3,
+        native=False,
     ):
         centers = np.asarray(centers, np.float64).reshape(-1, 2)
         self.centers = centers
@@ -188,6 +193,9 @@ class GeneralizedObstacles:
         self.smoothing = float(smoothing)
         self.dim = int(dim)
         self.max_touching = int(max_touching)
+        self.native = bool(native)
+        if self.native:  # built and registered now: a program loaded from the cache folder calls the kernel untraced
+            native_lib.available()
         reach = float(self.hull_radii.max()) + self.safety_distance
         if cell_size is None:
             cell_size = max(0.05, 0.5 * float(np.median(self.radii))) if centers.size else 1.0
@@ -250,8 +258,55 @@ class GeneralizedObstacles:
         np.add.at(z, self.masses, self.max_touching * self.damping)
         return k, z
 
-    def _forces(self, x, v):
+    def runs_native(self, x) -> bool:
+        """Whether the forces come from the native kernel for kernel positions ``x``: built with ``native``, the
+        exact law, float32, one law (numbers, not one per rollout) for every rollout."""
+        if not self.native or self.smooth or self.grid is None or x.dtype != jnp.float32:
+            return False
+        if any(jnp.ndim(c) != 0 for c in (self.stiffness, self.damping, self.safety_distance)):
+            return False
+        if not native_lib.available():
+            native_lib.warn_unavailable()
+            return False
+        return True
+
+    def forces(self, x, v):
         """Force on each hull ball ``(2, n_hull, *batch)`` and flags, from kernel-layout ``x``, ``v``."""
+        if self.runs_native(x):
+            return self._native_forces(x, v)
+        return self._xla_forces(x, v)
+
+    def _native_forces(self, x, v):
+        """:meth:`forces` by the native kernel; its gradient is the XLA path's (the reference)."""
+        grid = self.grid
+        xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)[:2]
+        cells, _ = grid.cells(xw)
+        over = jnp.take(jnp.asarray(grid.overflow), cells, axis=0, mode=IN_RANGE)
+        flags = jnp.where(jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0).astype(jnp.int32)
+
+        def kernel(x, v):
+            xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)[:2]
+            vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)[:2]
+            centers, radii = self._balls(jnp.float32)
+            law = jnp.stack([jnp.asarray(c, jnp.float32) for c in (self.stiffness, self.damping, self.safety_distance)])
+            f = native_lib.obstacle_forces(xw, vw, cells, jnp.asarray(grid.table), centers, radii, self.hull_radii, law)
+            return f[0], f[1]
+
+        @jax.custom_vjp
+        def forces(x, v):
+            return kernel(x, v)
+
+        def forward(x, v):
+            return kernel(x, v), (x, v)
+
+        def backward(saved, cotangents):
+            _, pullback = jax.vjp(lambda x, v: self._xla_forces(x, v)[0], *saved)
+            return pullback(cotangents)
+
+        forces.defvjp(forward, backward)
+        return forces(x, v), flags
+
+    def _xla_forces(self, x, v):
         grid = self.grid
         xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)[:2]  # valid indices: no out-of-range mask
         vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)[:2]
@@ -295,7 +350,7 @@ class GeneralizedObstacles:
         del params_k, step
         if self.grid is None:
             return jnp.zeros_like(x), jnp.zeros(x.shape[2:], jnp.int32)
-        (fx, fy), flags = self._forces(x, v)
+        (fx, fy), flags = self.forces(x, v)
         rows = [fx, fy] + [jnp.zeros_like(fx)] * (x.shape[0] - 2)
         on_hull = jnp.stack(rows)
         return network_lib.row_scatter(self.masses, x.shape[1])(on_hull), flags

@@ -487,6 +487,7 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
             damping=ch.damping,
             smooth=smooth,
             dim=dim,
+            native=scenario.sim.native_contact,
         )
     except ValueError as err:
         key = _obstacle_grid_key(scenario, border, radii[hull])

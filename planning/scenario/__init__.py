@@ -82,7 +82,8 @@ Top level (required unless a default is given):
   towed rolling wheels (rover6, rigid6 on a rigid terrain) in float32 through
   the CPU kernel of :mod:`mass_net.native`, built on first use with the system's
   C++ compiler (without one: a warning, and the XLA path); the same results to
-  float32 rounding, faster on the CPU. Other cases run the XLA path.
+  float32 rounding, faster on the CPU; and the generalized obstacles' exact law
+  (the channel's borders and the rocks, 2-D and 3-D; float32). Other cases run the XLA path.
 
 ``[vehicle]`` (required):
 
