@@ -3,13 +3,15 @@
 rover6 towed on small hills (the world of ``benchmarks/bench_terrain.py``, 48 x 48 balls), float32. The
 kernel and the XLA program differ by rounding only (XLA contracts multiply-adds into FMAs, the kernel does
 not), so the tolerances are float32's: forces within 1e-5 of their scale for one step from the same
-states, positions within 1e-5 relative after 100 steps. Longer rollouts part further by the contacts'
-amplification of rounding (about 1e-4 after 1,000 steps), as two XLA programs that round differently do.
-A rollout's bits do not depend on its batch.
+states, positions within 1e-5 relative after 100 steps. Longer rollouts on the hills part further by the
+contacts' amplification of rounding (about 2e-4 after 1,000 steps; XLA float32 and float64 part by 4e-4), as
+two programs that round differently do: the 1,000-step test runs on a plane of small balls, where the motion is
+not chaotic (see its docstring). A rollout's bits do not depend on its batch.
 """
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import jax
@@ -24,14 +26,22 @@ pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernel u
 RADIUS = 0.15
 
 
-def _world(native_on, side=48, smooth=False):
-    size = (side * RADIUS, side * RADIUS * np.sqrt(3) / 2)
-    ground = terrain.place_on_heightfield(terrain.hills(size=size, height=0.4, seed=1), radius=RADIUS)
+@functools.cache
+def _ground(side, flat, radius):
+    """Hills (``flat``: a plane) of ``side`` terrain balls of ``radius`` across, built once for both paths."""
+    size = (side * radius, side * radius * np.sqrt(3) / 2)
+    surface = terrain.plane(size=size) if flat else terrain.hills(size=size, height=0.4, seed=1)
+    return terrain.place_on_heightfield(surface, radius=radius)
+
+
+def _world(native_on, side=48, smooth=False, flat=False, pull=30.0, radius=RADIUS):
+    """rover6 towed by a target with at most ``pull`` N on :func:`_ground`."""
+    ground = _ground(side, flat, radius)
     b = NetworkBuilder(3)
     rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
     target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
     n = len(rover.pull)
-    b.add_links("target", "attraction", rover.pull, np.full(n, target), stiffness=40.0, max_force=30.0, damping=20.0)
+    b.add_links("target", "attraction", rover.pull, np.full(n, target), stiffness=40.0, max_force=pull, damping=20.0)
     net = b.build()
     hook = contacts.terrain_contact(ground, rover, native=native_on, smooth=smooth)
     sim = hook.integrator(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81))
@@ -104,6 +114,28 @@ def test_positions_after_100_steps_match_and_the_bits_do_not_depend_on_the_batch
     few = sim.init(_starts(net, rover, target, ground, 48)[:16])
     alone = batch_rollout(sim, few, net.params, 100, every=100)[0]
     np.testing.assert_array_equal(np.asarray(alone.position), b[:16])
+
+
+def test_positions_after_1000_steps_on_a_plane_match():
+    """1,000 steps of rover6 rolling on a plane of small balls (6 cm, a third of the wheel's radius; pulled with
+    30 N), from a common start settled for 1,000 steps on the XLA path: both paths within 1e-5 relative. On the
+    hills a 1,000-step rollout is a test of chaos, not of the kernel: XLA float32 and float64 part by 4e-4 there,
+    the kernel and XLA by 2e-4 (rover6 on a plane of the hills' 15 cm balls too, from the drop: 3e-4 and 1e-4).
+    Here the wheels carry the rover the whole time (every term of the law at work: the rovers roll 13 to 17 cm)
+    but the motion is not chaotic: XLA float32 and float64 part by 2.4e-6 (the yardstick of what float32
+    allows), the kernel and XLA by 1.4e-6 (48 rollouts; these 16: 3e-7)."""
+    plane = {"flat": True, "pull": 30.0, "radius": 0.06, "side": 96}
+    net, sim, _, rover, target, ground = _world(False, **plane)
+    state = batch_rollout(sim, sim.init(_starts(net, rover, target, ground, 16)), net.params, 1000, every=1000)[0]
+    xla = batch_rollout(sim, state, net.params, 1000, every=1000)[0]  # the settling's program, again
+    net_n, sim_n = _world(True, **plane)[:2]
+    kernel = batch_rollout(sim_n, state, net_n.params, 1000, every=1000)[0]
+    a, b = np.asarray(xla.position), np.asarray(kernel.position)
+    ref = np.asarray(rover.reference)
+    moved = np.linalg.norm(a[:, ref].mean(1) - np.asarray(state.position)[:, ref].mean(1), axis=-1)
+    assert np.min(moved) > 0.005  # every rover rolls
+    assert np.max(np.abs(b - a)) <= 1e-5 * np.max(np.abs(a))
+    np.testing.assert_array_equal(np.asarray(kernel.flags), np.asarray(xla.flags))
 
 
 def test_the_gradient_is_the_xla_paths(worlds, settled):

@@ -1,12 +1,15 @@
 """The native kernel of the generalized obstacles (the planar train's contact) against the XLA path it replaces.
 
-The train of ``examples/corridor_train.toml``, float32, pulled by a constant force on its lead cart from poses
-around the corner, into the inner rock and the channel's walls: its hull balls press the obstacle balls through
-the 1,000 steps. The kernel rounds as XLA CPU's program of the buttress law does (the hardware ``rsqrt`` estimate
-and one Newton step, FMAs where LLVM contracts them; see ``mass_net/kernels/obstacles.cc``), so on an x86 CPU with
-AVX2 and FMA its forces are XLA's to the bit, and a rollout's positions after 1,000 steps too: the tolerances
-(1e-5 of the forces' scale, 1e-5 relative on the positions) are float32's, for machines where the kernel's
-scalar code runs. A rollout's bits do not depend on its batch.
+The train of ``examples/corridor_train.toml``, float32, its hull balls pressed on the channel's lower wall (the
+border balls) by a constant pull on its lead cart, forwards and towards the wall: it slides about 1 m along the
+wall in the 1,000 steps, every rollout touching it throughout. That motion is not chaotic: XLA float32 and float64
+part by 3e-6 there (relative, after 1,000 steps), where the train driven into the inner rock and the walls from
+poses about the corner parts by 5e-4 (a test of chaos, not of the kernel). The kernel rounds as XLA CPU's
+program of the buttress law does (the hardware ``rsqrt`` estimate and one Newton step, FMAs where LLVM contracts
+them; see ``mass_net/kernels/obstacles.cc``), so on an x86 CPU with AVX2 and FMA its forces and the positions
+after 1,000 steps are XLA's to the bit (in both cases); the tolerances (1e-5 of the forces' scale, 1e-5 relative
+on the positions) are float32's, for the machines where the kernel's scalar code runs. A rollout's forces do not
+depend on its batch (bitwise).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from planning.world import build_world
 pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernel unavailable: {native.reason()}")
 
 SCENARIO = Path(__file__).resolve().parents[1] / "examples" / "corridor_train.toml"
-PULL = 150.0  # N on each of the lead cart's two pull masses (the targets' max_force is 120 N)
+PULL = 100.0  # N forwards on each of the lead cart's two pull masses (the targets' max_force is 120 N)
 
 
 @pytest.fixture(scope="module")
@@ -39,37 +42,30 @@ def worlds():
 
 
 def _starts(world, batch, seed=0):
-    """``(positions (batch, n, 2), external force (batch, n, 2))``: the train turned and moved about the corner,
-    at rest, its lead cart pulled towards the rock or a wall."""
+    """``(positions (batch, n, 2), external force (batch, n, 2))``: the train at rest along the channel's first
+    leg, 3 to 7 m before the corner, its right side 5 mm within the lower wall's contact distance, its lead cart
+    pulled forwards and towards the wall."""
     rng = np.random.default_rng(seed)
     x0 = np.asarray(world.start, np.float64)
-    ref = x0[np.asarray(world.vehicle.reference)].mean(0)
     pos = np.empty((batch, *x0.shape))
     ext = np.zeros((batch, *x0.shape))
     pull = np.asarray(world.vehicle.pull)
     for i in range(batch):
-        heading = rng.uniform(0.0, 0.5 * np.pi)
-        c, s = np.cos(heading), np.sin(heading)
-        centre = np.array([rng.uniform(2.0, 4.0), rng.uniform(-0.2, 0.2)])
-        pos[i] = (x0 - ref) @ np.array([[c, -s], [s, c]]).T + centre
-        aim = rng.uniform(0.0, 0.6 * np.pi)
-        ext[i, pull] = PULL * np.array([np.cos(aim), np.sin(aim)])
+        pos[i] = x0 + (rng.uniform(-3.0, 1.0), -0.755)  # the hull 0.3 m right of the centre line: 1.055 m from it
+        ext[i, pull] = rng.uniform(0.8, 1.2) * np.array([PULL, -0.6 * PULL])
     return jnp.asarray(pos, jnp.float32), jnp.asarray(ext, jnp.float32)
 
 
 @pytest.fixture(scope="module")
 def rollouts(worlds):
-    """Both paths' states after 1,000 steps from 48 starts, and the native path's first 16 alone."""
-    pos, ext = _starts(worlds[False], 48)
+    """Both paths' states after 1,000 steps from 32 starts."""
+    pos, ext = _starts(worlds[False], 32)
     out = {}
     for flag in (False, True):
         w = worlds[flag]
-        state = w.integ.init(pos)
-        out[flag] = batch_rollout(w.integ, state, w.net.params, 1000, every=1000, external=ext, external_axis=0)[0]
-    w = worlds[True]
-    out["alone"] = batch_rollout(
-        w.integ, w.integ.init(pos[:16]), w.net.params, 1000, every=1000, external=ext[:16], external_axis=0
-    )[0]
+        out[flag] = batch_rollout(
+            w.integ, w.integ.init(pos), w.net.params, 1000, every=1000, external=ext, external_axis=0
+        )[0]
     return out
 
 
@@ -83,30 +79,31 @@ def test_the_kernel_runs_where_it_can_and_the_xla_path_elsewhere(worlds):
 
 @pytest.fixture(scope="module")
 def pressed(worlds, rollouts):
-    """Kernel positions and velocities of the XLA path's 48 rollouts after the 1,000 steps: pressed, moving."""
+    """Kernel positions and velocities of the XLA path's 32 rollouts after the 1,000 steps: pressed, sliding."""
     integ = worlds[False].integ
     ks = integ.kernel_state(rollouts[False])
     return ks.position, integ.kernel_velocity(ks)
 
 
-def test_forces_match_the_xla_path_from_the_same_states(worlds, pressed):
+def test_forces_match_the_xla_path_and_do_not_depend_on_the_batch(worlds, pressed):
     x, v = pressed
     (fx_a, fy_a), flags_a = jax.jit(worlds[False].obstacles.forces)(x, v)
-    (fx_b, fy_b), flags_b = jax.jit(worlds[True].obstacles.forces)(x, v)
+    forces = jax.jit(worlds[True].obstacles.forces)
+    (fx_b, fy_b), flags_b = forces(x, v)
     a, b = np.stack([fx_a, fy_a]), np.stack([fx_b, fy_b])
     scale = float(np.max(np.abs(a)))
-    assert scale > 100.0 and np.count_nonzero(a) > 20  # the hull presses the obstacles: real contact forces
+    assert scale > 50.0 and np.all(np.max(np.abs(a), axis=(0, 1)) > 0)  # every rollout presses the wall
     assert float(np.max(np.abs(b - a))) <= 1e-5 * scale
     np.testing.assert_array_equal(np.asarray(flags_b), np.asarray(flags_a))
+    # 16 rollouts alone, one block of 16 lanes, and the 32's first 16: the same bits
+    (fx_16, fy_16), _ = forces(x[..., :16], v[..., :16])
+    np.testing.assert_array_equal(np.stack([fx_16, fy_16]), b[..., :16])
 
 
-def test_positions_after_1000_steps_match_and_the_bits_do_not_depend_on_the_batch(rollouts):
+def test_positions_after_1000_steps_match(rollouts):
     a, b = np.asarray(rollouts[False].position), np.asarray(rollouts[True].position)
     assert np.max(np.abs(b - a)) <= 1e-5 * np.max(np.abs(a))
     np.testing.assert_array_equal(np.asarray(rollouts[True].flags), np.asarray(rollouts[False].flags))
-    # 16 rollouts, a block of 16 lanes (a batch of whole lanes, parallel.LANES: the XLA path's own batch
-    # invariance holds for those)
-    np.testing.assert_array_equal(np.asarray(rollouts["alone"].position), b[:16])
 
 
 def test_the_gradient_is_the_xla_paths(worlds, pressed):

@@ -100,7 +100,7 @@ void HullBlock(const float* xw, const float* vw, const int32_t* cells, const int
   }
   alignas(32) float fx[kLanes], fy[kLanes];
 #ifdef PHYSPLAN_OBSTACLES_AVX2
-  __m256 acc_x[2], acc_y[2];
+  __m256 acc_x[2] = {_mm256_setzero_ps(), _mm256_setzero_ps()}, acc_y[2] = {acc_x[0], acc_x[0]};
   const __m256 p_x[2] = {_mm256_load_ps(px), _mm256_load_ps(px + 8)};
   const __m256 p_y[2] = {_mm256_load_ps(py), _mm256_load_ps(py + 8)};
   const __m256 v_x[2] = {_mm256_load_ps(vx), _mm256_load_ps(vx + 8)};
@@ -109,6 +109,11 @@ void HullBlock(const float* xw, const float* vw, const int32_t* cells, const int
   for (int l = 0; l < kLanes; ++l) fx[l] = fy[l] = 0.0f;
 #endif
   for (int c = 0; c < C; ++c) {
+    // A cell lists its candidates first, the padding (the far ball, index n_pad - 1) after them: from the first
+    // column where every lane has the padding, every law gives a zero force (the XLA path adds those zeros).
+    bool padding = true;
+    for (int l = 0; l < kLanes; ++l) padding &= lane_rows[l][c] >= n_pad - 1;
+    if (padding) break;
     alignas(32) float cx[kLanes], cy[kLanes], dist[kLanes];
     for (int l = 0; l < kLanes; ++l) {
       int64_t j = lane_rows[l][c];
