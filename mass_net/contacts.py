@@ -410,16 +410,17 @@ class TerrainContact:
 
     def runs_native(self, x) -> bool:
         """Whether :meth:`totals` runs the native kernel for kernel positions ``x``: built with ``native``, the
-        exact law of towed rolling wheels, float32, no relief and one ground law for every rollout."""
+        exact law of towed rolling wheels, float32, no relief and one ground law for every rollout (numbers, or
+        scalars as data: a bound world's)."""
         if not self.native:
             return False
-        coefficients = (self.stiffness, self.friction, self.rolling_resistance)
+        coefficients = (self.stiffness, self.damping, self.friction, self.rolling_resistance, self.slip_velocity)
         if (
             self.law != "rolling"
             or self.smooth
             or self.relief is not None
             or x.dtype != jnp.float32
-            or not all(isinstance(c, float) for c in coefficients)
+            or not all(jnp.ndim(c) == 0 for c in coefficients)
         ):
             return False
         if not native_lib.available():

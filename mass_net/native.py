@@ -179,7 +179,8 @@ def rolling_contact(xw, vw, axle, cells, rows, radii, *, nearest, law):
       rows: ``(n_cells + 1, 5, capacity)`` float32, :meth:`~mass_net.contacts.TerrainContact.rows`.
       radii: ``(n_wheels,)`` float32.
       nearest: the law runs on this many deepest overlaps.
-      law: ``stiffness``, ``damping``, ``friction``, ``rolling_resistance``, ``slip_velocity`` (numbers).
+      law: ``stiffness``, ``damping``, ``friction``, ``rolling_resistance``, ``slip_velocity`` (numbers or
+        scalars, traced ones included: a bound world's).
 
     Returns the force on each wheel ``(3, n_wheels, *batch)`` (N), its total normal force
     ``(n_wheels, *batch)`` (N) and ``crowded`` ``(n_wheels, *batch)`` int32: 1 where a candidate beyond the
@@ -198,13 +199,13 @@ def rolling_contact(xw, vw, axle, cells, rows, radii, *, nearest, law):
         cells.astype(jnp.int32),
         rows,
         jnp.asarray(radii, jnp.float32),
+        jnp.stack([jnp.asarray(law[k], jnp.float32) for k in _ROLLING_LAW]),
         nearest=np.int32(nearest),
-        stiffness=np.float32(law["stiffness"]),
-        damping=np.float32(law["damping"]),
-        friction=np.float32(law["friction"]),
-        rolling=np.float32(law["rolling_resistance"]),
-        slip_velocity=np.float32(law["slip_velocity"]),
     )
+
+
+#: The rolling law's coefficients in the kernel's order (an operand: numbers or a bound world's traced scalars).
+_ROLLING_LAW = ("stiffness", "damping", "friction", "rolling_resistance", "slip_velocity")
 
 
 def obstacle_forces(xw, vw, cells, table, centers, radii, hull_radii, law):

@@ -85,6 +85,7 @@ def test_the_kernel_runs_where_it_can_and_the_xla_path_elsewhere(worlds):
     assert worlds[True][2].runs_native(x) and not worlds[False][2].runs_native(x)
     assert not worlds[True][2].runs_native(np.zeros((3, 30, 4)))  # float64: the XLA path
     assert not _world(True, side=16, smooth=True)[2].runs_native(x)  # the smooth law: the XLA path
+    assert worlds[True][2].bind(worlds[True][2].parameters()).runs_native(x)  # the evaluator's: numbers as data
     per_rollout = worlds[True][2].varied(friction=jnp.full((4,), 0.5, jnp.float32))
     assert not per_rollout.runs_native(x)  # a ground law per rollout (an ensemble): the XLA path
 
@@ -97,6 +98,13 @@ def test_forces_match_the_xla_path_from_the_same_states(worlds, settled):
     assert float(jnp.max(jnp.abs(f_nat - f_xla))) <= 1e-5 * scale
     assert float(jnp.max(jnp.abs(g_nat - g_xla))) <= 1e-5 * float(jnp.max(g_xla))
     np.testing.assert_array_equal(np.asarray(flags_nat), np.asarray(flags_xla))
+    # the ground law and the radii as the program's data (a bound world, as the evaluator runs it): the same bits
+    hook = worlds[True][2]
+    params = jax.tree_util.tree_map(
+        lambda a: jnp.asarray(a, jnp.float32) if a.dtype.kind == "f" else a, hook.parameters()
+    )
+    f_bound, _, _ = jax.jit(lambda p, x, v: hook.bind(p).totals(x, v))(params, *settled)
+    np.testing.assert_array_equal(np.asarray(f_bound), np.asarray(f_nat))
 
 
 def test_positions_after_100_steps_match_and_the_bits_do_not_depend_on_the_batch(worlds):

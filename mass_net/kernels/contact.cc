@@ -123,9 +123,8 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
 
 ffi::Error ContactImpl(ffi::Buffer<ffi::F32> xw, ffi::Buffer<ffi::F32> vw, ffi::Buffer<ffi::F32> axle,
                        ffi::Buffer<ffi::S32> cells, ffi::Buffer<ffi::F32> rows, ffi::Buffer<ffi::F32> radii,
-                       ffi::ResultBuffer<ffi::F32> force, ffi::ResultBuffer<ffi::F32> normal,
-                       ffi::ResultBuffer<ffi::S32> crowded, int32_t nearest, float stiffness, float damping,
-                       float friction, float rolling, float slip_velocity) {
+                       ffi::Buffer<ffi::F32> coefficients, ffi::ResultBuffer<ffi::F32> force,
+                       ffi::ResultBuffer<ffi::F32> normal, ffi::ResultBuffer<ffi::S32> crowded, int32_t nearest) {
   auto dims = xw.dimensions();
   if (dims.size() < 2 || dims[0] != 3) return ffi::Error::InvalidArgument("positions must be (3, wheels, *batch)");
   const int64_t W = dims[1];
@@ -136,7 +135,11 @@ ffi::Error ContactImpl(ffi::Buffer<ffi::F32> xw, ffi::Buffer<ffi::F32> vw, ffi::
   const int C = static_cast<int>(rd[2]);
   const int K = nearest < C ? nearest : C;
   if (C > kMaxCapacity || K > kMaxNearest) return ffi::Error::InvalidArgument("capacity or nearest too large");
-  const Law law{stiffness, damping, friction, rolling, slip_velocity};
+  // stiffness, damping, friction, rolling resistance, slip velocity: an operand, so that a program whose ground
+  // law is data (a bound world, planning.world.World.bind) runs the kernel too
+  if (coefficients.element_count() != 5) return ffi::Error::InvalidArgument("the law has 5 coefficients");
+  const float* c = coefficients.typed_data();
+  const Law law{c[0], c[1], c[2], c[3], c[4]};
   for (int64_t w = 0; w < W; ++w)
     for (int64_t b0 = 0; b0 < B; b0 += kLanes) {
       const int nl = static_cast<int>(B - b0 < kLanes ? B - b0 : kLanes);
@@ -157,12 +160,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PhysplanRollingContact, ContactImpl,
                                   .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
                                   .Ret<ffi::Buffer<ffi::F32>>()
                                   .Ret<ffi::Buffer<ffi::F32>>()
                                   .Ret<ffi::Buffer<ffi::S32>>()
-                                  .Attr<int32_t>("nearest")
-                                  .Attr<float>("stiffness")
-                                  .Attr<float>("damping")
-                                  .Attr<float>("friction")
-                                  .Attr<float>("rolling")
-                                  .Attr<float>("slip_velocity"));
+                                  .Attr<int32_t>("nearest"));
