@@ -24,6 +24,12 @@ Two more lines:
   the evaluator's compile time in a fresh process with an empty persistent
   compilation cache, then in a second process with the first one's cache
   (target: warm under 0.5 s).
+
+``--native`` adds ``{"case": "native", "scenario", "plans", "cpu_s_xla", "cpu_s_native", "cpu_ratio",
+"wall_ratio", "same_metrics"}`` for each scenario: 256 plans evaluated with ``[sim] native_contact`` (the CPU
+kernels of :mod:`mass_net.native`: the corridor's generalized obstacles, the rover's rigid contact) and without,
+compiled first, then alternated ``--repeats`` times; CPU seconds (``time.process_time``, fair on a shared
+machine) and wall seconds are medians, ``same_metrics`` whether every plan's metrics are equal on both paths.
 """
 
 from __future__ import annotations
@@ -116,6 +122,39 @@ def run_ensemble(batch_size, plans=256, n=16, seed=0):
     }
 
 
+def run_native(name, batch_size, plans=256, repeats=3, seed=0):
+    """A scenario's evaluation with its contacts on the native kernels against its XLA path."""
+    import dataclasses
+
+    scn = scenario.load(ROOT / "examples" / f"{name}.toml")
+    rng = np.random.default_rng(seed)
+    placements = scn.placements[None] + rng.normal(scale=1.0, size=(plans, *scn.placements.shape))
+    evaluators, metrics = {}, {}
+    for flag in (False, True):
+        sim = dataclasses.replace(scn.sim, native_contact=flag)
+        evaluators[flag] = Evaluator(build_world(dataclasses.replace(scn, sim=sim)), batch_size=min(batch_size, plans))
+        metrics[flag] = evaluators[flag].evaluate(placements)[0]  # compiles
+    cpu, wall = {False: [], True: []}, {False: [], True: []}
+    for r in range(repeats):
+        for flag in (False, True) if r % 2 == 0 else (True, False):
+            c, t = time.process_time(), time.perf_counter()
+            evaluators[flag].evaluate(placements)
+            cpu[flag].append(time.process_time() - c)
+            wall[flag].append(time.perf_counter() - t)
+    med = {k: {f: float(np.median(v[f])) for f in v} for k, v in (("cpu", cpu), ("wall", wall))}
+    return {
+        "case": "native",
+        "scenario": scn.name,
+        "plans": plans,
+        "batch_size": evaluators[False].batch_size,
+        "cpu_s_xla": round(med["cpu"][False], 2),
+        "cpu_s_native": round(med["cpu"][True], 2),
+        "cpu_ratio": round(med["cpu"][False] / med["cpu"][True], 3),
+        "wall_ratio": round(med["wall"][False] / med["wall"][True], 3),
+        "same_metrics": json.dumps(metrics[False]) == json.dumps(metrics[True]),  # NaN as NaN
+    }
+
+
 _COMPILE = """
 import sys
 from mass_net import parallel
@@ -160,7 +199,9 @@ def main():
     parser.add_argument("--json", action="store_true", help="JSON lines only")
     parser.add_argument("--batch-size", type=int, default=1024)
     parser.add_argument("--scale", type=float, default=1.0, help="fraction of the plans (quick looks)")
-    parser.add_argument("--only", choices=[*sorted(CASES), "ensemble", "cache"], help="one case")
+    parser.add_argument("--only", choices=[*sorted(CASES), "ensemble", "cache", "native"], help="one case")
+    parser.add_argument("--native", action="store_true", help="also both scenarios on the native kernels")
+    parser.add_argument("--repeats", type=int, default=3, help="alternated timed runs of --native")
     args = parser.parse_args()
     for name, plans in CASES.items():
         if args.only and name != args.only:
@@ -179,6 +220,9 @@ def main():
         if args.only and name != args.only:
             continue
         print(json.dumps(case(args.batch_size)), flush=True)
+    if args.native or args.only == "native":
+        for name in CASES:
+            print(json.dumps(run_native(name, args.batch_size, repeats=args.repeats)), flush=True)
 
 
 if __name__ == "__main__":
