@@ -1,12 +1,14 @@
 """The native contact kernel (mass_net.native) against the XLA path it replaces.
 
 rover6 towed on small hills (the world of ``benchmarks/bench_terrain.py``, 48 x 48 balls), float32. The
-kernel and the XLA program differ by rounding only (XLA contracts multiply-adds into FMAs, the kernel does
-not), so the tolerances are float32's: forces within 1e-5 of their scale for one step from the same
-states, positions within 1e-5 relative after 100 steps. Longer rollouts on the hills part further by the
-contacts' amplification of rounding (about 2e-4 after 1,000 steps; XLA float32 and float64 part by 4e-4), as
-two programs that round differently do: the 1,000-step test runs on a plane of small balls, where the motion is
-not chaotic (see its docstring). A rollout's bits do not depend on its batch.
+kernel and the XLA program differ by rounding only (the kernel uses XLA's rsqrt and contracts FMAs as GCC
+chooses, XLA's program as LLVM does: most, not all, alike), so the tolerances are float32's: forces within
+1e-5 of their scale for one step from the same states, positions within 1e-5 relative after 100 steps (on
+this AVX2 machine the kernel's forces are within 6e-8 of XLA's and these positions XLA's to the bit). Longer
+rollouts on the hills part further by the contacts' amplification of rounding (about 3e-4 after 1,000 steps;
+XLA float32 and float64 part by 4e-4), as two programs that round differently do: the 1,000-step test runs on
+a plane of small balls, where the motion is not chaotic (see its docstring). A rollout's bits do not depend on
+its batch.
 """
 
 from __future__ import annotations
@@ -128,10 +130,11 @@ def test_positions_after_1000_steps_on_a_plane_match():
     """1,000 steps of rover6 rolling on a plane of small balls (6 cm, a third of the wheel's radius; pulled with
     30 N), from a common start settled for 1,000 steps on the XLA path: both paths within 1e-5 relative. On the
     hills a 1,000-step rollout is a test of chaos, not of the kernel: XLA float32 and float64 part by 4e-4 there,
-    the kernel and XLA by 2e-4 (rover6 on a plane of the hills' 15 cm balls too, from the drop: 3e-4 and 1e-4).
+    the kernel and XLA by 2e-4 to 4e-4 (rover6 on a plane of the hills' 15 cm balls too, from the drop: 3e-4 and
+    1e-4).
     Here the wheels carry the rover the whole time (every term of the law at work: the rovers roll 13 to 17 cm)
     but the motion is not chaotic: XLA float32 and float64 part by 2.4e-6 (the yardstick of what float32
-    allows), the kernel and XLA by 1.4e-6 (48 rollouts; these 16: 3e-7)."""
+    allows), the kernel and XLA by 1.0e-6 (48 rollouts; these 16: 3e-7)."""
     plane = {"flat": True, "pull": 30.0, "radius": 0.06, "side": 96}
     net, sim, _, rover, target, ground = _world(False, **plane)
     state = batch_rollout(sim, sim.init(_starts(net, rover, target, ground, 16)), net.params, 1000, every=1000)[0]

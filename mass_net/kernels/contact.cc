@@ -10,6 +10,27 @@
 #include <cstdint>
 #include <cstring>
 
+// Contract multiply-adds into FMAs as XLA CPU's program does (LLVM contracts across expressions; GCC's choices
+// agree with most of its: 72 % of rover6's wheel forces on hills to the bit, against 9 % without)
+#if defined(__clang__)
+#pragma clang fp contract(fast)
+#else
+#pragma GCC optimize("fp-contract=fast")
+#endif
+#if defined(__SSE__)
+#include <immintrin.h>
+// lax.rsqrt as XLA CPU emits it on x86: the hardware estimate (rsqrtss: the table of vrsqrtps) and one Newton step,
+// y + (-y/2)(x y y - 1), with its two FMAs (read from XLA's object code). Not at +0, +inf or subnormals, where
+// XLA keeps the estimate: the law asks it only of a positive squared length.
+static inline float physplan_xla_rsqrt(float x) {
+  float y = _mm_cvtss_f32(_mm_rsqrt_ss(_mm_set_ss(x)));
+  float t = x * y;
+  float h = y * -0.5f;
+  float e = __builtin_fmaf(t, y, -1.0f);
+  return __builtin_fmaf(h, e, y);
+}
+#define PHYSPLAN_RSQRT(x) physplan_xla_rsqrt(x)
+#endif
 #include "rolling_law.h"
 #include "xla/ffi/api/ffi.h"
 

@@ -3,19 +3,25 @@
  *
  * d = wheel - ball centre, dv = the wheel's velocity, a = its axle vector, distance = the ball's radius plus the
  * wheel's. Adds the force on the ball (add(lateral, longitudinal, -g u)) to f[0..2] and returns the normal
- * magnitude g (N). Every operation in the Python law's order, each product rounded (no FMA contraction is
- * asked for: compile with -ffp-contract=off). Valid C99 and C++.
+ * magnitude g (N). Every operation in the Python law's order; the FMAs are the compiler's to form or not
+ * (-ffp-contract: the limit rounds every product, contact.cc contracts as XLA does). PHYSPLAN_RSQRT(x), 1/sqrt(x)
+ * unless defined before this header, is the direction's reciprocal length (contact.cc: XLA's rsqrt). Valid C99
+ * and C++.
  */
 #ifndef PHYSPLAN_ROLLING_LAW_H
 #define PHYSPLAN_ROLLING_LAW_H
 
 #include <math.h>
 
+#ifndef PHYSPLAN_RSQRT
+#define PHYSPLAN_RSQRT(x) (1.0f / sqrtf(x))
+#endif
+
 /* (r, u) of d: mass_net.vectors.direction, r = sq * rsqrt(sq), u = rsqrt(sq) d, zero at sq = 0 */
 #define PHYSPLAN_DIRECTION(dx, dy, dz, r, ux, uy, uz)         \
     do {                                                      \
         float sq_ = dx * dx + dy * dy + dz * dz;              \
-        float inv_ = sq_ > 0.0f ? 1.0f / sqrtf(sq_) : 0.0f;   \
+        float inv_ = sq_ > 0.0f ? PHYSPLAN_RSQRT(sq_) : 0.0f; \
         r = sq_ * inv_;                                       \
         ux = inv_ * dx;                                       \
         uy = inv_ * dy;                                       \
