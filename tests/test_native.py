@@ -93,20 +93,20 @@ def test_the_kernel_runs_where_it_can_and_the_xla_path_elsewhere(worlds):
 
 
 def test_forces_match_the_xla_path_from_the_same_states(worlds, settled):
-    f_xla, g_xla, flags_xla = jax.jit(worlds[False][2].totals)(*settled)
-    f_nat, g_nat, flags_nat = jax.jit(worlds[True][2].totals)(*settled)
+    xla, hook = worlds[False][2], worlds[True][2]
+    # the kernel also with the ground law and the radii as the program's data (a bound world, as the evaluator
+    # runs it), in the same program (one compile)
+    params = jax.tree_util.tree_map(
+        lambda a: jnp.asarray(a, jnp.float32) if a.dtype.kind == "f" else a, hook.parameters()
+    )
+    both = jax.jit(lambda p, x, v: (xla.totals(x, v), hook.totals(x, v), hook.bind(p).totals(x, v)[0]))
+    (f_xla, g_xla, flags_xla), (f_nat, g_nat, flags_nat), f_bound = both(params, *settled)
     scale = float(jnp.max(jnp.abs(f_xla)))
     assert scale > 50.0  # the wheels carry the rover (70 kg): the comparison is of real contact forces
     assert float(jnp.max(jnp.abs(f_nat - f_xla))) <= 1e-5 * scale
     assert float(jnp.max(jnp.abs(g_nat - g_xla))) <= 1e-5 * float(jnp.max(g_xla))
     np.testing.assert_array_equal(np.asarray(flags_nat), np.asarray(flags_xla))
-    # the ground law and the radii as the program's data (a bound world, as the evaluator runs it): the same bits
-    hook = worlds[True][2]
-    params = jax.tree_util.tree_map(
-        lambda a: jnp.asarray(a, jnp.float32) if a.dtype.kind == "f" else a, hook.parameters()
-    )
-    f_bound, _, _ = jax.jit(lambda p, x, v: hook.bind(p).totals(x, v))(params, *settled)
-    np.testing.assert_array_equal(np.asarray(f_bound), np.asarray(f_nat))
+    np.testing.assert_array_equal(np.asarray(f_bound), np.asarray(f_nat))  # the bound world's: the same bits
 
 
 def test_positions_after_100_steps_match_and_the_bits_do_not_depend_on_the_batch(worlds):
@@ -158,10 +158,8 @@ def test_the_gradient_is_the_xla_paths(worlds, settled):
         force, normal, _ = contact.totals(x, v)
         return jnp.sum(weights * force) + jnp.sum(normal)
 
-    grads = {
-        flag: jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(*settled, worlds[flag][2])
-        for flag in (False, True)
-    }
+    both = jax.jit(lambda x, v: {f: jax.grad(loss, argnums=(0, 1))(x, v, worlds[f][2]) for f in (False, True)})
+    grads = both(*settled)  # one program: one compile
     for g_nat, g_xla in zip(grads[True], grads[False]):
         scale = float(jnp.max(jnp.abs(g_xla)))
         assert scale > 0 and np.all(np.isfinite(np.asarray(g_nat)))

@@ -87,16 +87,16 @@ def pressed(worlds, rollouts):
 
 def test_forces_match_the_xla_path_and_do_not_depend_on_the_batch(worlds, pressed):
     x, v = pressed
-    (fx_a, fy_a), flags_a = jax.jit(worlds[False].obstacles.forces)(x, v)
-    forces = jax.jit(worlds[True].obstacles.forces)
-    (fx_b, fy_b), flags_b = forces(x, v)
+    xla, kernel = worlds[False].obstacles.forces, worlds[True].obstacles.forces
+    # one program: the XLA path, the kernel on the 32 rollouts and on their first 16 alone
+    out = jax.jit(lambda x, v: (xla(x, v), kernel(x, v), kernel(x[..., :16], v[..., :16])[0]))(x, v)
+    ((fx_a, fy_a), flags_a), ((fx_b, fy_b), flags_b), (fx_16, fy_16) = out
     a, b = np.stack([fx_a, fy_a]), np.stack([fx_b, fy_b])
     scale = float(np.max(np.abs(a)))
     assert scale > 50.0 and np.all(np.max(np.abs(a), axis=(0, 1)) > 0)  # every rollout presses the wall
     assert float(np.max(np.abs(b - a))) <= 1e-5 * scale
     np.testing.assert_array_equal(np.asarray(flags_b), np.asarray(flags_a))
     # 16 rollouts alone, one block of 16 lanes, and the 32's first 16: the same bits
-    (fx_16, fy_16), _ = forces(x[..., :16], v[..., :16])
     np.testing.assert_array_equal(np.stack([fx_16, fy_16]), b[..., :16])
 
 
@@ -116,10 +116,8 @@ def test_the_gradient_is_the_xla_paths(worlds, pressed):
         (fx, fy), _ = obstacles.forces(x, v)
         return jnp.sum(weights * jnp.stack([fx, fy]))
 
-    grads = {
-        flag: jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(x, v, worlds[flag].obstacles)
-        for flag in (False, True)
-    }
+    both = jax.jit(lambda x, v: {f: jax.grad(loss, argnums=(0, 1))(x, v, worlds[f].obstacles) for f in (False, True)})
+    grads = both(x, v)  # one program: one compile
     for g_nat, g_xla in zip(grads[True], grads[False]):
         scale = float(jnp.max(jnp.abs(g_xla)))
         assert scale > 0 and np.all(np.isfinite(np.asarray(g_nat)))
