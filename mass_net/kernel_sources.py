@@ -21,8 +21,10 @@ __all__ = ["COMPILE_FLAGS", "KERNELS", "digest", "headers", "sources"]
 KERNELS = Path(__file__).resolve().parent / "kernels"
 #: The kernels' compiler flags. ``-fno-math-errno -fno-trapping-math`` let the compiler vectorise the law's
 #: ``sqrt`` and divisions (with them, GCC 12 left its loop scalar: the kernel was 2x slower than XLA's program);
-#: ``-ffp-contract=off`` keeps every product rounded as the source writes it (no FMA contraction: the XLA path's
-#: rounding differs, but a rollout's bits do not depend on its batch, as the tests check). No ``-ffast-math``.
+#: ``-ffp-contract=off`` keeps every product rounded as the source writes it where a kernel does not ask otherwise
+#: (``contact.cc`` and ``obstacles.cc`` ask GCC to contract multiply-adds into FMAs by a pragma, as LLVM does in
+#: XLA's program, so that they round as it does; the C limit rounds every product). A rollout's bits do not depend
+#: on its batch either way, as the tests check. No ``-ffast-math``.
 COMPILE_FLAGS = (
     "-O3",
     "-march=native",

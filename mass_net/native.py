@@ -12,10 +12,22 @@ every candidate, the ``nearest`` deepest (the order of
 :func:`~mass_net.contacts.largest`), the exact rolling law on them, summed in
 that order, with the overflow test. Each rollout is computed alone, 16
 rollouts to a vector, the last block padded: a rollout's result does not
-depend on its batch (bitwise). It differs from the XLA path by rounding only
-(XLA contracts multiply-adds into FMAs, the kernel is compiled without:
-``-ffp-contract=off``), about 1e-6 of the positions after 100 steps of rover6
-on hills.
+depend on its batch (bitwise). It rounds as XLA CPU's program nearly does: its
+``rsqrt`` (the hardware estimate and one Newton step) and FMAs where the
+compiler contracts multiply-adds (``mass_net/kernels/contact.cc`` asks GCC for
+it; LLVM contracts them in XLA's program): rover6's wheel forces on hills
+within 6e-8 of XLA's (72 % of them to the bit; 7e-6 and 9 % with every product
+rounded and 1/sqrt), the positions after 100 steps on hills XLA's to the bit
+here. After 1,000 steps on hills the contacts' chaos amplifies what is left to
+about 3e-4 (XLA float32 and float64 part by 4e-4 there).
+
+:class:`~planning.obstacles.GeneralizedObstacles` built with ``native=True``
+(the planar train's contact: its hull balls against the channel's border
+balls and the rocks) runs its exact buttress law through the custom call of
+``mass_net/kernels/obstacles.cc`` (:func:`obstacle_forces`), which rounds as
+XLA CPU's program does (the hardware ``rsqrt`` estimate and one Newton step,
+FMAs where LLVM contracts them): on an x86 CPU with AVX2 and FMA its forces
+are XLA's to the bit.
 
 **Building.** The kernels, every ``mass_net/kernels/*.cc`` (one XLA FFI handler
 each, or more; :data:`HANDLERS` names them), are compiled into one library
@@ -57,12 +69,14 @@ from mass_net.kernel_sources import COMPILE_FLAGS, KERNELS
 __all__ = [
     "FLAGS",
     "HANDLERS",
+    "OBSTACLES_TARGET",
     "SOURCE",
     "TARGET",
     "available",
     "compiler",
     "export",
     "library_path",
+    "obstacle_forces",
     "origin",
     "reason",
     "rolling_contact",
@@ -73,7 +87,10 @@ TARGET = "physplan_rolling_contact"
 #: Every kernel's XLA FFI target and the symbol of its handler (``XLA_FFI_DEFINE_HANDLER_SYMBOL``) in the
 #: library of all ``mass_net/kernels/*.cc``: the loader registers each one (tests/test_native.py checks that
 #: every handler of the sources is here).
-HANDLERS = {TARGET: "PhysplanRollingContact"}
+#: The generalized obstacles' buttress law (the planar train's contact, ``kernels/obstacles.cc``):
+#: :func:`obstacle_forces`.
+OBSTACLES_TARGET = "physplan_obstacles"
+HANDLERS = {TARGET: "PhysplanRollingContact", OBSTACLES_TARGET: "PhysplanObstacles"}
 #: The first-use build's flags: the kernels' (:data:`mass_net.kernel_sources.COMPILE_FLAGS`) and a shared library's.
 FLAGS = (*COMPILE_FLAGS, "-shared", "-fPIC")
 INSTALLED = "mass_net._kernels"  # the extension module built at install (CMakeLists.txt)
@@ -104,7 +121,7 @@ def library_path(compiler: str) -> Path:
     return folder / f"kernels-{digest.hexdigest()[:16]}.so"
 
 
-def _build(compiler: str, target: Path) -> None:
+def _build(compiler: str, target: Path, source: Path = SOURCE) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     sources = kernel_sources.sources()
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
@@ -221,7 +238,8 @@ def rolling_contact(xw, vw, axle, cells, rows, radii, *, nearest, law):
       rows: ``(n_cells + 1, 5, capacity)`` float32, :meth:`~mass_net.contacts.TerrainContact.rows`.
       radii: ``(n_wheels,)`` float32.
       nearest: the law runs on this many deepest overlaps.
-      law: ``stiffness``, ``damping``, ``friction``, ``rolling_resistance``, ``slip_velocity`` (numbers).
+      law: ``stiffness``, ``damping``, ``friction``, ``rolling_resistance``, ``slip_velocity`` (numbers or
+        scalars, traced ones included: a bound world's).
 
     Returns the force on each wheel ``(3, n_wheels, *batch)`` (N), its total normal force
     ``(n_wheels, *batch)`` (N) and ``crowded`` ``(n_wheels, *batch)`` int32: 1 where a candidate beyond the
@@ -240,10 +258,36 @@ def rolling_contact(xw, vw, axle, cells, rows, radii, *, nearest, law):
         cells.astype(jnp.int32),
         rows,
         jnp.asarray(radii, jnp.float32),
+        jnp.stack([jnp.asarray(law[k], jnp.float32) for k in _ROLLING_LAW]),
         nearest=np.int32(nearest),
-        stiffness=np.float32(law["stiffness"]),
-        damping=np.float32(law["damping"]),
-        friction=np.float32(law["friction"]),
-        rolling=np.float32(law["rolling_resistance"]),
-        slip_velocity=np.float32(law["slip_velocity"]),
+    )
+
+
+#: The rolling law's coefficients in the kernel's order (an operand: numbers or a bound world's traced scalars).
+_ROLLING_LAW = ("stiffness", "damping", "friction", "rolling_resistance", "slip_velocity")
+
+
+def obstacle_forces(xw, vw, cells, table, centers, radii, hull_radii, law):
+    """The force on each hull ball ``(2, n_hull, *batch)`` (N) of the native kernel of the generalized obstacles.
+
+    Args:
+      xw, vw: ``(2, n_hull, *batch)`` float32 horizontal positions and velocities of the hull balls.
+      cells: ``(n_hull, *batch)`` int32, each hull ball's cell of the obstacles' grid (its outside row off it).
+      table: ``(n_cells + 1, capacity)`` int32, the grid's candidate lists (the padding index: the far ball).
+      centers, radii: ``(2, n_balls + 1)`` and ``(n_balls + 1,)`` float32, the obstacle balls and the far ball.
+      hull_radii: ``(n_hull,)`` float32.
+      law: ``(3,)`` float32: the buttress law's stiffness (N/m), damping (N*s/m) and the safety distance (m).
+    """
+    out = jax.ShapeDtypeStruct(xw.shape, jnp.float32)
+    call = jax.ffi.ffi_call(OBSTACLES_TARGET, out, vmap_method="sequential")
+    f32 = jnp.float32
+    return call(
+        xw,
+        vw,
+        cells.astype(jnp.int32),
+        table.astype(jnp.int32),
+        centers.astype(f32),
+        radii.astype(f32),
+        jnp.asarray(hull_radii, f32),
+        jnp.asarray(law, f32),
     )

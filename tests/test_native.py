@@ -1,15 +1,19 @@
 """The native contact kernel (mass_net.native) against the XLA path it replaces.
 
 rover6 towed on small hills (the world of ``benchmarks/bench_terrain.py``, 48 x 48 balls), float32. The
-kernel and the XLA program differ by rounding only (XLA contracts multiply-adds into FMAs, the kernel does
-not), so the tolerances are float32's: forces within 1e-5 of their scale for one step from the same
-states, positions within 1e-5 relative after 100 steps. Longer rollouts part further by the contacts'
-amplification of rounding (about 1e-4 after 1,000 steps), as two XLA programs that round differently do.
-A rollout's bits do not depend on its batch.
+kernel and the XLA program differ by rounding only (the kernel uses XLA's rsqrt and contracts FMAs as GCC
+chooses, XLA's program as LLVM does: most, not all, alike), so the tolerances are float32's: forces within
+1e-5 of their scale for one step from the same states, positions within 1e-5 relative after 100 steps (on
+this AVX2 machine the kernel's forces are within 6e-8 of XLA's and these positions XLA's to the bit). Longer
+rollouts on the hills part further by the contacts' amplification of rounding (about 3e-4 after 1,000 steps;
+XLA float32 and float64 part by 4e-4), as two programs that round differently do: the 1,000-step test runs on
+a plane of small balls, where the motion is not chaotic (see its docstring). A rollout's bits do not depend on
+its batch.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 import types
 import warnings
@@ -35,14 +39,22 @@ def test_the_kernels_build_where_there_is_a_compiler():
 RADIUS = 0.15
 
 
-def _world(native_on, side=48, smooth=False):
-    size = (side * RADIUS, side * RADIUS * np.sqrt(3) / 2)
-    ground = terrain.place_on_heightfield(terrain.hills(size=size, height=0.4, seed=1), radius=RADIUS)
+@functools.cache
+def _ground(side, flat, radius):
+    """Hills (``flat``: a plane) of ``side`` terrain balls of ``radius`` across, built once for both paths."""
+    size = (side * radius, side * radius * np.sqrt(3) / 2)
+    surface = terrain.plane(size=size) if flat else terrain.hills(size=size, height=0.4, seed=1)
+    return terrain.place_on_heightfield(surface, radius=radius)
+
+
+def _world(native_on, side=48, smooth=False, flat=False, pull=30.0, radius=RADIUS):
+    """rover6 towed by a target with at most ``pull`` N on :func:`_ground`."""
+    ground = _ground(side, flat, radius)
     b = NetworkBuilder(3)
     rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
     target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
     n = len(rover.pull)
-    b.add_links("target", "attraction", rover.pull, np.full(n, target), stiffness=40.0, max_force=30.0, damping=20.0)
+    b.add_links("target", "attraction", rover.pull, np.full(n, target), stiffness=40.0, max_force=pull, damping=20.0)
     net = b.build()
     hook = contacts.terrain_contact(ground, rover, native=native_on, smooth=smooth)
     sim = hook.integrator(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81))
@@ -86,18 +98,26 @@ def test_the_kernel_runs_where_it_can_and_the_xla_path_elsewhere(worlds):
     assert worlds[True][2].runs_native(x) and not worlds[False][2].runs_native(x)
     assert not worlds[True][2].runs_native(np.zeros((3, 30, 4)))  # float64: the XLA path
     assert not _world(True, side=16, smooth=True)[2].runs_native(x)  # the smooth law: the XLA path
+    assert worlds[True][2].bind(worlds[True][2].parameters()).runs_native(x)  # the evaluator's: numbers as data
     per_rollout = worlds[True][2].varied(friction=jnp.full((4,), 0.5, jnp.float32))
     assert not per_rollout.runs_native(x)  # a ground law per rollout (an ensemble): the XLA path
 
 
 def test_forces_match_the_xla_path_from_the_same_states(worlds, settled):
-    f_xla, g_xla, flags_xla = jax.jit(worlds[False][2].totals)(*settled)
-    f_nat, g_nat, flags_nat = jax.jit(worlds[True][2].totals)(*settled)
+    xla, hook = worlds[False][2], worlds[True][2]
+    # the kernel also with the ground law and the radii as the program's data (a bound world, as the evaluator
+    # runs it), in the same program (one compile)
+    params = jax.tree_util.tree_map(
+        lambda a: jnp.asarray(a, jnp.float32) if a.dtype.kind == "f" else a, hook.parameters()
+    )
+    both = jax.jit(lambda p, x, v: (xla.totals(x, v), hook.totals(x, v), hook.bind(p).totals(x, v)[0]))
+    (f_xla, g_xla, flags_xla), (f_nat, g_nat, flags_nat), f_bound = both(params, *settled)
     scale = float(jnp.max(jnp.abs(f_xla)))
     assert scale > 50.0  # the wheels carry the rover (70 kg): the comparison is of real contact forces
     assert float(jnp.max(jnp.abs(f_nat - f_xla))) <= 1e-5 * scale
     assert float(jnp.max(jnp.abs(g_nat - g_xla))) <= 1e-5 * float(jnp.max(g_xla))
     np.testing.assert_array_equal(np.asarray(flags_nat), np.asarray(flags_xla))
+    np.testing.assert_array_equal(np.asarray(f_bound), np.asarray(f_nat))  # the bound world's: the same bits
 
 
 def test_positions_after_100_steps_match_and_the_bits_do_not_depend_on_the_batch(worlds):
@@ -117,6 +137,29 @@ def test_positions_after_100_steps_match_and_the_bits_do_not_depend_on_the_batch
     np.testing.assert_array_equal(np.asarray(alone.position), b[:16])
 
 
+def test_positions_after_1000_steps_on_a_plane_match():
+    """1,000 steps of rover6 rolling on a plane of small balls (6 cm, a third of the wheel's radius; pulled with
+    30 N), from a common start settled for 1,000 steps on the XLA path: both paths within 1e-5 relative. On the
+    hills a 1,000-step rollout is a test of chaos, not of the kernel: XLA float32 and float64 part by 4e-4 there,
+    the kernel and XLA by 2e-4 to 4e-4 (rover6 on a plane of the hills' 15 cm balls too, from the drop: 3e-4 and
+    1e-4).
+    Here the wheels carry the rover the whole time (every term of the law at work: the rovers roll 13 to 17 cm)
+    but the motion is not chaotic: XLA float32 and float64 part by 2.4e-6 (the yardstick of what float32
+    allows), the kernel and XLA by 1.0e-6 (48 rollouts; these 16: 3e-7)."""
+    plane = {"flat": True, "pull": 30.0, "radius": 0.06, "side": 96}
+    net, sim, _, rover, target, ground = _world(False, **plane)
+    state = batch_rollout(sim, sim.init(_starts(net, rover, target, ground, 16)), net.params, 1000, every=1000)[0]
+    xla = batch_rollout(sim, state, net.params, 1000, every=1000)[0]  # the settling's program, again
+    net_n, sim_n = _world(True, **plane)[:2]
+    kernel = batch_rollout(sim_n, state, net_n.params, 1000, every=1000)[0]
+    a, b = np.asarray(xla.position), np.asarray(kernel.position)
+    ref = np.asarray(rover.reference)
+    moved = np.linalg.norm(a[:, ref].mean(1) - np.asarray(state.position)[:, ref].mean(1), axis=-1)
+    assert np.min(moved) > 0.005  # every rover rolls
+    assert np.max(np.abs(b - a)) <= 1e-5 * np.max(np.abs(a))
+    np.testing.assert_array_equal(np.asarray(kernel.flags), np.asarray(xla.flags))
+
+
 def test_the_gradient_is_the_xla_paths(worlds, settled):
     """The kernel's VJP is the XLA path's: the gradient of a weighted sum of the contact forces and normal
     loads, from settled states, within 1e-4 of its scale on both paths."""
@@ -126,10 +169,8 @@ def test_the_gradient_is_the_xla_paths(worlds, settled):
         force, normal, _ = contact.totals(x, v)
         return jnp.sum(weights * force) + jnp.sum(normal)
 
-    grads = {
-        flag: jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(*settled, worlds[flag][2])
-        for flag in (False, True)
-    }
+    both = jax.jit(lambda x, v: {f: jax.grad(loss, argnums=(0, 1))(x, v, worlds[f][2]) for f in (False, True)})
+    grads = both(*settled)  # one program: one compile
     for g_nat, g_xla in zip(grads[True], grads[False]):
         scale = float(jnp.max(jnp.abs(g_xla)))
         assert scale > 0 and np.all(np.isfinite(np.asarray(g_nat)))
