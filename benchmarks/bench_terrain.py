@@ -84,7 +84,7 @@ def rover_world(ground, nearest=NEAREST, driven=False, soil=None, native=False):
     """rover6 and its target: towed (attraction links to its pull masses) or ``driven`` (the same pull on
     its reference point is its motors' command, :mod:`mass_net.drive`); on rigid ground, or on the plastic
     ``soil`` (a :class:`mass_net.soil.Soil`, :func:`mass_net.soil_contact.soil_contact`); ``native``: the rigid
-    contact's law by the CPU kernel of :mod:`mass_net.native`."""
+    contact's law (on soil: the column law) by the CPU kernel of :mod:`mass_net.native`."""
     b = NetworkBuilder(3)
     rover = vehicles.rover6(b, start=(0.0, 0.0, 0.0))
     target = b.add_masses([0.0, 0.0, 0.0], fixed=True)[0]
@@ -108,7 +108,7 @@ def rover_world(ground, nearest=NEAREST, driven=False, soil=None, native=False):
     if soil is None:
         hook = contacts.terrain_contact(ground, rover, nearest=nearest, drive=wheels, native=native)
     else:
-        hook = soil_contact.soil_contact(ground, rover, soil, drive=wheels)
+        hook = soil_contact.soil_contact(ground, rover, soil, drive=wheels, native=native)
     if driven:
         hook = hook.commanded(lambda x, v: _pull(x, v, rover.reference[0], target))
     sim = hook.integrator(net.topology, 1e-3, gravity=(0.0, 0.0, -9.81))

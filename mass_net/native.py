@@ -43,11 +43,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["FLAGS", "SOURCE", "TARGET", "available", "export", "library_path", "reason", "rolling_contact"]
+__all__ = [
+    "FLAGS",
+    "SOIL_TARGET",
+    "SOURCE",
+    "SOURCES",
+    "TARGET",
+    "available",
+    "export",
+    "library_path",
+    "reason",
+    "rolling_contact",
+    "soil_columns",
+]
 
 SOURCE = Path(__file__).resolve().parent / "kernels" / "contact.cc"
 HEADERS = (SOURCE.parent / "rolling_law.h",)  # the wheel law, shared with benchmarks/limit/rover_step.c
 TARGET = "physplan_rolling_contact"
+#: The sources built into the one library, and the FFI targets it registers: ``(target, symbol)``.
+SOURCES = (SOURCE, SOURCE.parent / "soil.cc")
+SOIL_TARGET = "physplan_soil_columns"
+TARGETS = ((TARGET, "PhysplanRollingContact"), (SOIL_TARGET, "PhysplanSoilColumns"))
 #: The kernel's compiler flags. ``-fno-math-errno -fno-trapping-math`` let the compiler vectorise the law's
 #: ``sqrt`` and divisions (with them, GCC 12 left its loop scalar: the kernel was 2x slower than XLA's program);
 #: ``-ffp-contract=off`` keeps every product rounded as the source writes it.
@@ -79,7 +95,7 @@ def library_path(compiler: str) -> Path:
 
     version = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=False).stdout
     digest = hashlib.sha256()
-    sources = [SOURCE.read_bytes(), *(h.read_bytes() for h in HEADERS)]
+    sources = [*(s.read_bytes() for s in SOURCES), *(h.read_bytes() for h in HEADERS)]
     for part in (*sources, " ".join(FLAGS).encode(), version.encode(), jaxlib.__version__.encode()):
         digest.update(part)
     folder = Path(os.environ.get("PHYSPLAN_NATIVE_DIR") or Path.home() / ".cache" / "physplan" / "native")
@@ -90,10 +106,11 @@ def _build(compiler: str, target: Path) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [compiler, *FLAGS, f"-I{jax.ffi.include_dir()}", str(SOURCE), "-o", str(out)]
+        cmd = [compiler, *FLAGS, f"-I{jax.ffi.include_dir()}", *map(str, SOURCES), "-o", str(out)]
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if done.returncode != 0:
-            raise RuntimeError(f"{Path(compiler).name} failed on {SOURCE.name}: {done.stderr.strip()[-400:]}")
+            names = ", ".join(s.name for s in SOURCES)
+            raise RuntimeError(f"{Path(compiler).name} failed on {names}: {done.stderr.strip()[-400:]}")
         os.replace(out, target)  # atomic: a concurrent build of the same library writes the same bytes
 
 
@@ -110,7 +127,8 @@ def _load() -> str | None:
         if not path.is_file():
             _build(compiler, path)
         library = ctypes.cdll.LoadLibrary(str(path))
-        jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(library.PhysplanRollingContact), platform="cpu")
+        for target, symbol in TARGETS:
+            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(library, symbol)), platform="cpu")
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         return f"the native contact could not be built or loaded: {exc}"
     return None
@@ -136,7 +154,7 @@ def export(fn, *args):
     """``jax.export.export(jax.jit(fn))(*args)`` allowing the kernel's custom call: a program that runs it can be
     serialized (the cache folder's programs, :mod:`planning.cache`); it runs where the kernel is registered
     (this module builds and registers it on import of a world that uses it)."""
-    checks = [jax.export.DisabledSafetyCheck.custom_call(TARGET)]
+    checks = [jax.export.DisabledSafetyCheck.custom_call(target) for target, _ in TARGETS]
     return jax.export.export(jax.jit(fn), disabled_checks=checks)(*args)
 
 
@@ -175,4 +193,59 @@ def rolling_contact(xw, vw, axle, cells, rows, radii, *, nearest, law):
         friction=np.float32(law["friction"]),
         rolling=np.float32(law["rolling_resistance"]),
         slip_velocity=np.float32(law["slip_velocity"]),
+    )
+
+
+def soil_columns(
+    xw, vw, axle, cells, rows, sinkage, radii, bands, moduli, *, soil, area, cell_width, layer, min_normal_z, far
+):
+    """The column law of :class:`~mass_net.soil_contact.SoilContact` on cylindrical wheels, by the native kernel.
+
+    Args:
+      xw, vw: ``(3, n_wheels, *batch)`` float32 positions and velocities of the wheels (kernel layout).
+      axle: ``(3, n_wheels, *batch)`` each wheel's unit axle vector.
+      cells: ``(n_wheels, *batch)`` int32, each wheel's cell (the grid's outside row where off the grid).
+      rows: ``(n_cells + 1, 4, capacity)`` float32, :meth:`~mass_net.soil_contact.SoilContact.rows`.
+      sinkage: ``(*batch, n_balls + 1)`` float32, the permanent sinkage per terrain ball (rollout-major).
+      radii, bands, moduli: ``(n_wheels,)`` float32: ``R``, ``b / 2 + h`` (the band a column's share counts
+        in: the wheel's half width and the column's) and ``k_c / b + k_phi``.
+      soil: the :class:`~mass_net.soil.Soil` (its ``n``, ``elastic_modulus``, ``damping``).
+      area, cell_width, layer: the column's area (m^2), its width ``2 h`` (m) and the layer's depth (m).
+      min_normal_z, far: :data:`~mass_net.soil_contact.MIN_NORMAL_Z` and the grid's ``FAR`` (m).
+
+    Returns ``(force (3, n_wheels, *batch), load, area, sunk (n_wheels, *batch), sinkage
+    (n_wheels, *batch, capacity), index (n_wheels, *batch, capacity) int32)``: as the XLA law's, except
+    ``sinkage``, a value per candidate whose max with its ball's permanent sinkage is that ball's new one
+    (the law's own where the column presses the wheel; see ``mass_net/kernels/soil.cc``).
+    """
+    wheel = xw.shape[1:]
+    per_candidate = (*wheel, rows.shape[-1])
+    out = (
+        jax.ShapeDtypeStruct(xw.shape, jnp.float32),
+        jax.ShapeDtypeStruct(wheel, jnp.float32),
+        jax.ShapeDtypeStruct(wheel, jnp.float32),
+        jax.ShapeDtypeStruct(wheel, jnp.float32),
+        jax.ShapeDtypeStruct(per_candidate, jnp.float32),
+        jax.ShapeDtypeStruct(per_candidate, jnp.int32),
+    )
+    call = jax.ffi.ffi_call(SOIL_TARGET, out, vmap_method="sequential")
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return call(
+        xw,
+        vw,
+        axle,
+        cells.astype(jnp.int32),
+        rows,
+        sinkage,
+        f32(radii),
+        f32(bands),
+        f32(moduli),
+        n=np.float32(soil.n),
+        elastic_modulus=np.float32(soil.elastic_modulus),
+        damping=np.float32(soil.damping),
+        column_area=np.float32(area),
+        cell_width=np.float32(cell_width),
+        layer=np.float32(layer),
+        min_normal_z=np.float32(min_normal_z),
+        far=np.float32(far),
     )

@@ -40,11 +40,13 @@ from __future__ import annotations
 import copy
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
 from mass_net import laws, vectors
+from mass_net import native as native_lib
 from mass_net import soil as soil_lib
 from mass_net.contact_grid import FAR, IN_RANGE, ContactGrid
 from mass_net.contacts import NEAREST, TerrainContact, wheel_law
@@ -462,7 +464,7 @@ class SoilContact(TerrainContact):
             raise ValueError("SoilContact needs its integrator's dt: build the integrator with SoilContact.integrator")
         sinkage, shear = extra["sinkage"], extra["shear"]
         vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
-        cols = self.columns(x, v, sinkage)
+        cols, sinkage_new = self._ruts(x, v, sinkage)
         updates = {}
         if not self.spinning:  # towed, or a track drive's sprockets (their force below): the balls' own slip
             tangential, shear_new, _ = self.traction(vw, cols, shear)
@@ -477,14 +479,6 @@ class SoilContact(TerrainContact):
             if self.drive.reaction:
                 reaction = self.drive.reaction_force(x, torque)
         on_contacts = jnp.stack([fn + ft for fn, ft in zip(cols["force"], tangential)])
-        flat = self._flat(cols["index"], sinkage.shape[-1])
-        # in range by construction (a candidate's ball, or the padding ball, of its own rollout's row)
-        sinkage_new = (
-            sinkage.reshape(-1)
-            .at[flat.reshape(-1)]
-            .max(cols["sinkage"].reshape(-1), mode="promise_in_bounds")
-            .reshape(sinkage.shape)
-        )
         force = self._scatter(x.shape[1])(on_contacts)
         if self.spinning and self.drive.reaction:  # the motors' reaction couples on the body
             force = force + reaction
@@ -496,6 +490,93 @@ class SoilContact(TerrainContact):
             # the rocks' grid covers the rocks only: a wheel away from them is not off the terrain
             force, flags = force + rock_force, flags | (rock_flags & ~FLAG_OFF_TERRAIN)
         return force, flags, {"sinkage": sinkage_new, "shear": shear_new, **updates}
+
+    def _ruts(self, x, v, sinkage):
+        """``(cols, sinkage_new)``: :meth:`columns`' ``force``, ``load``, ``area``, ``flags`` and ``axle``, and
+        the permanent sinkage after the step; by the native kernel where it runs (:meth:`runs_native`), whose
+        gradient is the XLA path's."""
+        if not self.runs_native(x):
+            return self._xla_ruts(x, v, sinkage)
+
+        @jax.custom_vjp
+        def ruts(x, v, sinkage):
+            return self._native_ruts(x, v, sinkage)
+
+        def forward(x, v, sinkage):
+            return ruts(x, v, sinkage), (x, v, sinkage)
+
+        def backward(saved, cotangents):
+            _, pullback = jax.vjp(lambda *args: _real(self._xla_ruts(*args)), *saved)
+            return pullback(_real(cotangents))
+
+        ruts.defvjp(forward, backward)
+        return ruts(x, v, sinkage)
+
+    def _xla_ruts(self, x, v, sinkage):
+        cols = self.columns(x, v, sinkage)
+        flat = self._flat(cols["index"], sinkage.shape[-1])
+        # in range by construction (a candidate's ball, or the padding ball, of its own rollout's row)
+        sinkage_new = (
+            sinkage.reshape(-1)
+            .at[flat.reshape(-1)]
+            .max(cols["sinkage"].reshape(-1), mode="promise_in_bounds")
+            .reshape(sinkage.shape)
+        )
+        return {k: cols[k] for k in _RUT_KEYS}, sinkage_new
+
+    def _native_ruts(self, x, v, sinkage):
+        """:meth:`_xla_ruts` by the kernel of ``mass_net/kernels/soil.cc`` (the column law; the scatter in XLA)."""
+        xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)
+        vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
+        cells, inside = self.grid.cells(xw[:2])
+        floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
+        a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
+        axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
+        a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
+        half_cell = 0.5 * math.sqrt(self.area)
+        bands = np.float32(0.5) * self.widths.astype(np.float32) + np.float32(half_cell)  # as the XLA law rounds it
+        force, load, area, sunk, z_new, index = native_lib.soil_columns(
+            xw,
+            vw,
+            jnp.stack(a),
+            cells,
+            self._rows(jnp.float32),
+            sinkage,
+            self.radii,
+            bands,
+            self.soil.k_c / self.widths + self.soil.k_phi,
+            soil=self.soil,
+            area=self.area,
+            cell_width=2.0 * half_cell,
+            layer=LAYER_DEPTH * self.max_sinkage,
+            min_normal_z=MIN_NORMAL_Z,
+            far=FAR,
+        )
+        over = (xw[2] < floor) | (sunk > self.max_sinkage)
+        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
+            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
+        )
+        flat = self._flat(index, sinkage.shape[-1])
+        sinkage_new = (
+            sinkage.reshape(-1)
+            .at[flat.reshape(-1)]
+            .max(z_new.reshape(-1), mode="promise_in_bounds")
+            .reshape(sinkage.shape)
+        )
+        cols = {"force": tuple(force), "load": load, "area": area, "flags": flags.astype(jnp.int32), "axle": a}
+        return cols, sinkage_new
+
+    def runs_native(self, x) -> bool:
+        """Whether the step's column law runs the native kernel for kernel positions ``x``: built with ``native``,
+        the exact law of cylindrical (rolling) wheels, float32, no relief (see :mod:`mass_net.native`)."""
+        if not self.native or self.shape != "cylinder" or self.smooth or self.relief is not None:
+            return False
+        if x.dtype != jnp.float32:
+            return False
+        if not native_lib.available():
+            native_lib.warn_unavailable()
+            return False
+        return True
 
     # -- reports --------------------------------------------------------------
     def normal_forces(self, x, v, extra=None):
@@ -520,6 +601,16 @@ class SoilContact(TerrainContact):
         return load > 0, jnp.maximum(jnp.max(cols["depth"], axis=-1), 0.0)
 
 
+#: The column law's outputs the step uses (:meth:`SoilContact._ruts`).
+_RUT_KEYS = ("force", "load", "area", "flags", "axle")
+
+
+def _real(ruts):
+    """The differentiable leaves of :meth:`SoilContact._ruts`' value (the flags aside)."""
+    cols, sinkage = ruts
+    return {k: v for k, v in cols.items() if k != "flags"}, sinkage
+
+
 def soil_contact(
     terrain,
     vehicle,
@@ -536,6 +627,7 @@ def soil_contact(
     max_sinkage=0.1,
     memory_budget=None,
     drive=None,
+    native=False,
 ) -> SoilContact:
     """The contact hook between a vehicle's wheels and a terrain of plastic ``soil`` (rocks rigid).
 
@@ -553,6 +645,8 @@ def soil_contact(
         meet a contact in the cell (:func:`column_reach`).
       capacity, cell_size, smooth, smoothing, gravity, memory_budget, drive: as
         :func:`~mass_net.contacts.terrain_contact` (a driven wheel's slip shears the soil).
+      native: the exact column law of cylindrical wheels by the CPU kernel of :mod:`mass_net.native`
+        (:meth:`SoilContact.runs_native`), and the rocks' rigid law by theirs.
     """
     centers = np.asarray(terrain.centers, np.float64)
     rolling = vehicle.contact_law == "rolling"
@@ -591,6 +685,7 @@ def soil_contact(
             smooth=smooth,
             load=load,
             nearest=NEAREST,
+            native=native,
         )
     return SoilContact(
         grid,
@@ -607,4 +702,5 @@ def soil_contact(
         smoothing=smoothing,
         load=load,
         drive=drive,
+        native=native,
     )

@@ -109,6 +109,7 @@ def _ground_contact(scenario, terrain, vehicle, smooth, budget, wheels):
         max_sinkage=scenario.soil.max_sinkage,
         memory_budget=budget,
         drive=wheels,
+        native=scenario.sim.native_contact,
     ).with_dt(scenario.sim.dt)
 
 
