@@ -213,22 +213,20 @@ def soil_columns(
       area, cell_width, layer: the column's area (m^2), its width ``2 h`` (m) and the layer's depth (m).
       min_normal_z, far: :data:`~mass_net.soil_contact.MIN_NORMAL_Z` and the grid's ``FAR`` (m).
 
-    Returns ``(force (3, n_wheels, *batch), load, area, sunk (n_wheels, *batch), sinkage
-    (n_wheels, *batch, capacity), index (n_wheels, *batch, capacity) int32)``: as the XLA law's, except
-    ``sinkage``, a value per candidate whose max with its ball's permanent sinkage is that ball's new one
-    (the law's own where the column presses the wheel; see ``mass_net/kernels/soil.cc``).
+    Returns ``(force (3, n_wheels, *batch), load, area, sunk (n_wheels, *batch), sinkage)``: the force on each
+    wheel, its vertical load (N), touched area (m^2) and deepest total sinkage under it (m, ``-far`` where
+    none), as the XLA law's, and the permanent sinkage after the step (the input's buffer, updated in place
+    where the columns press: see ``mass_net/kernels/soil.cc``).
     """
     wheel = xw.shape[1:]
-    per_candidate = (*wheel, rows.shape[-1])
     out = (
         jax.ShapeDtypeStruct(xw.shape, jnp.float32),
         jax.ShapeDtypeStruct(wheel, jnp.float32),
         jax.ShapeDtypeStruct(wheel, jnp.float32),
         jax.ShapeDtypeStruct(wheel, jnp.float32),
-        jax.ShapeDtypeStruct(per_candidate, jnp.float32),
-        jax.ShapeDtypeStruct(per_candidate, jnp.int32),
+        jax.ShapeDtypeStruct(sinkage.shape, jnp.float32),
     )
-    call = jax.ffi.ffi_call(SOIL_TARGET, out, vmap_method="sequential")
+    call = jax.ffi.ffi_call(SOIL_TARGET, out, vmap_method="sequential", input_output_aliases={5: 4})
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return call(
         xw,

@@ -525,7 +525,7 @@ class SoilContact(TerrainContact):
         return {k: cols[k] for k in _RUT_KEYS}, sinkage_new
 
     def _native_ruts(self, x, v, sinkage):
-        """:meth:`_xla_ruts` by the kernel of ``mass_net/kernels/soil.cc`` (the column law; the scatter in XLA)."""
+        """:meth:`_xla_ruts` by the kernel of ``mass_net/kernels/soil.cc``: the column law and the sinkage's update."""
         xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)
         vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
         cells, inside = self.grid.cells(xw[:2])
@@ -535,7 +535,7 @@ class SoilContact(TerrainContact):
         a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
         half_cell = 0.5 * math.sqrt(self.area)
         bands = np.float32(0.5) * self.widths.astype(np.float32) + np.float32(half_cell)  # as the XLA law rounds it
-        force, load, area, sunk, z_new, index = native_lib.soil_columns(
+        force, load, area, sunk, sinkage_new = native_lib.soil_columns(
             xw,
             vw,
             jnp.stack(a),
@@ -555,13 +555,6 @@ class SoilContact(TerrainContact):
         over = (xw[2] < floor) | (sunk > self.max_sinkage)
         flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
             jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
-        )
-        flat = self._flat(index, sinkage.shape[-1])
-        sinkage_new = (
-            sinkage.reshape(-1)
-            .at[flat.reshape(-1)]
-            .max(z_new.reshape(-1), mode="promise_in_bounds")
-            .reshape(sinkage.shape)
         )
         cols = {"force": tuple(force), "load": load, "area": area, "flags": flags.astype(jnp.int32), "axle": a}
         return cols, sinkage_new

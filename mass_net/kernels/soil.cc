@@ -10,13 +10,15 @@
 // is computed alone: a lane's result does not depend on the other lanes of its block, so a rollout's bits do not
 // depend on its batch. Layout as the kernel's: component first, batch innermost; the sinkage rollout-major.
 //
-// The new permanent sinkage per candidate (for the caller's scatter-max into the per-ball state) is the law's
-// max(z_p, z - p_yield(z) / K_e) where the column presses, and elsewhere a value whose max with z_p is z_p's
-// new value all the same: the total sinkage z where the line meets the wheel above the column's top (there
-// p_yield is 0 and the law's value is max(z_p, z)), -far where it does not meet the wheel (the law: z_p).
+// The permanent sinkage per terrain ball and rollout is updated in place (the output aliases the input): each
+// ball under a pressing column takes max(z_p, z - p_yield(z) / K_e), the max over the wheels that press it, all
+// of a rollout's wheels reading the old values first (the XLA path's gather, then its scatter-max). A column
+// that meets a wheel above its top (0 < -z) leaves z_p as it is: the law's max(z_p, z) is z_p for z_p >= 0, which
+// every sinkage is (it starts at 0 and only grows).
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <vector>
 
 #include "xla/ffi/api/ffi.h"
 
@@ -86,6 +88,25 @@ inline float PositivePower(float z, float n) {
   return p * Bits((static_cast<int32_t>(k) + 127) << 23);
 }
 
+// A wheel's new permanent sinkage for one block: per lane, its pressing columns' balls and values.
+struct Updates {
+  int32_t ball[kMaxCapacity][kLanes];
+  float value[kMaxCapacity][kLanes];
+  int32_t count[kLanes];
+};
+
+// The row of candidates of lane l of the block at offset o (a padding lane: the block's first).
+inline const float* Row(const float* rows, const int32_t* cells, int C, int64_t o, int l, int nl) {
+  return rows + static_cast<int64_t>(cells[o + (l < nl ? l : 0)]) * 4 * C;
+}
+
+inline void PrefetchRows(const float* rows, const int32_t* cells, int C, int64_t o, int nl) {
+  for (int l = 0; l < nl; ++l) {
+    const float* row = Row(rows, cells, C, o, l, nl);
+    for (int r = 0; r < 4 * C; r += 16) __builtin_prefetch(row + r);
+  }
+}
+
 struct Wheel {
   float radius, band, modulus;  // R, b / 2 + h (the band a column's share is counted in), k_c / b + k_phi
 };
@@ -94,18 +115,15 @@ struct Wheel {
 void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t* cells, const float* rows,
                 const float* sinkage, int64_t n_rows, int C, const Wheel& wheel, const Soil& s, int64_t W, int64_t B,
                 int64_t w, int64_t b0, int nl, float* force, float* load_out, float* area_out, float* sunk_out,
-                float* z_out, int32_t* index_out) {
-  alignas(64) float tab[4 * kMaxCapacity][kLanes];
+                Updates& upd) {
+  alignas(64) float tab[3 * kMaxCapacity][kLanes];
   const int64_t stride_c = W * B;  // between components
   const int64_t o = w * B + b0;
   const float* lane_rows[kLanes];
-  for (int l = 0; l < kLanes; ++l) {  // every lane's row requested first: their latencies overlap
-    lane_rows[l] = rows + static_cast<int64_t>(cells[o + (l < nl ? l : 0)]) * 4 * C;
-    for (int r = 0; r < 4 * C; r += 16) __builtin_prefetch(lane_rows[l] + r);
-  }
+  for (int l = 0; l < kLanes; ++l) lane_rows[l] = Row(rows, cells, C, o, l, nl);
   for (int l = 0; l < kLanes; ++l) {
     const float* row = lane_rows[l];
-    for (int r = 0; r < 4 * C; ++r) tab[r][l] = row[r];
+    for (int r = 0; r < 3 * C; ++r) tab[r][l] = row[r];  // x, y, top; the balls' indices read where they press
   }
   alignas(64) float px[kLanes], py[kLanes], pz[kLanes], a0[kLanes], a1[kLanes], a2[kLanes], down[kLanes];
   for (int l = 0; l < kLanes; ++l) {
@@ -122,14 +140,13 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
   // the geometry of every candidate (SoilContact._column_law, cylinder): kept for the pressing ones' law
   alignas(64) float depth_[kMaxCapacity][kLanes], share_[kMaxCapacity][kLanes], nz_[kMaxCapacity][kLanes];
   alignas(64) float q0_[kMaxCapacity][kLanes], q1_[kMaxCapacity][kLanes], q2_[kMaxCapacity][kLanes];
-  alignas(64) float zo[kMaxCapacity][kLanes];
   alignas(64) float sunk[kLanes];
   alignas(64) int32_t press[kMaxCapacity][kLanes];
   for (int l = 0; l < kLanes; ++l) sunk[l] = -s.far;
   const float layer = s.layer, far = s.far, band = wheel.band, cell_width = s.cell_width;
   for (int c = 0; c < C; ++c) {
     const float *cx = tab[c], *cy = tab[C + c], *ctop = tab[2 * C + c];
-    float *o_depth = depth_[c], *o_share = share_[c], *o_nz = nz_[c], *o_zo = zo[c];
+    float *o_depth = depth_[c], *o_share = share_[c], *o_nz = nz_[c];
     float *o_q0 = q0_[c], *o_q1 = q1_[c], *o_q2 = q2_[c];
     int32_t* o_press = press[c];
 #pragma omp simd
@@ -160,7 +177,6 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
       o_q0[l] = q0;
       o_q1[l] = q1;
       o_q2[l] = q2;
-      o_zo[l] = meets ? depth : -far;
       o_press[l] = meets & (depth > 0.0f ? 1 : 0);
     }
   }
@@ -170,9 +186,13 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
   int most = 0;
   for (int l = 0; l < kLanes; ++l) {
     int k = 0;
-    for (int c = 0; c < C; ++c)
-      if (press[c][l]) list[k++][l] = c;
+    for (int c = 0; c < C; ++c) {  // branch-free: a column presses or not at random
+      list[k][l] = c;
+      k += press[c][l];
+    }
     count[l] = k;
+    const float* base = sinkage + (b0 + (l < nl ? l : 0)) * n_rows;  // their sinkage requested now
+    for (int j = 0; j < k; ++j) __builtin_prefetch(base + static_cast<int64_t>(lane_rows[l][3 * C + list[j][l]]));
     most = k > most ? k : most;
   }
   alignas(64) float fx[kLanes], fy[kLanes], fz[kLanes], load_sum[kLanes], area_sum[kLanes];
@@ -190,7 +210,7 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
       g_q0[l] = q0_[c][l];
       g_q1[l] = q1_[c][l];
       g_q2[l] = q2_[c][l];
-      const int64_t ball = static_cast<int64_t>(tab[3 * C + c][l]);
+      const int64_t ball = static_cast<int64_t>(lane_rows[l][3 * C + c]);
       const int64_t lane = b0 + (l < nl ? l : 0);  // a padding lane reads its block's first rollout's row
       g_zp[l] = live[l] ? sinkage[lane * n_rows + ball] : 0.0f;
     }
@@ -216,9 +236,12 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
       area_sum[l] = on ? area_sum[l] + patch * touching : area_sum[l];
       g_new[l] = z_new;
     }
-    for (int l = 0; l < kLanes; ++l)
-      if (live[l]) zo[list[j][l]][l] = g_new[l];
+    for (int l = 0; l < kLanes; ++l) {
+      upd.ball[j][l] = static_cast<int32_t>(lane_rows[l][3 * C + (live[l] ? list[j][l] : 0)]);
+      upd.value[j][l] = g_new[l];
+    }
   }
+  for (int l = 0; l < kLanes; ++l) upd.count[l] = l < nl ? count[l] : 0;
   for (int l = 0; l < nl; ++l) {
     force[o + l] = fx[l];
     force[stride_c + o + l] = fy[l];
@@ -226,12 +249,6 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
     load_out[o + l] = load_sum[l];
     area_out[o + l] = area_sum[l];
     sunk_out[o + l] = sunk[l];
-    float* zl = z_out + (o + l) * C;
-    int32_t* il = index_out + (o + l) * C;
-    for (int c = 0; c < C; ++c) {
-      zl[c] = zo[c][l];
-      il[c] = static_cast<int32_t>(tab[3 * C + c][l]);
-    }
   }
 }
 
@@ -240,7 +257,7 @@ ffi::Error SoilImpl(ffi::Buffer<ffi::F32> xw, ffi::Buffer<ffi::F32> vw, ffi::Buf
                     ffi::Buffer<ffi::F32> radii, ffi::Buffer<ffi::F32> bands, ffi::Buffer<ffi::F32> moduli,
                     ffi::ResultBuffer<ffi::F32> force, ffi::ResultBuffer<ffi::F32> load,
                     ffi::ResultBuffer<ffi::F32> area, ffi::ResultBuffer<ffi::F32> sunk,
-                    ffi::ResultBuffer<ffi::F32> z_out, ffi::ResultBuffer<ffi::S32> index, float n,
+                    ffi::ResultBuffer<ffi::F32> sinkage_new, float n,
                     float elastic_modulus, float damping, float column_area, float cell_width, float layer,
                     float min_normal_z, float far) {
   auto dims = xw.dimensions();
@@ -258,15 +275,37 @@ ffi::Error SoilImpl(ffi::Buffer<ffi::F32> xw, ffi::Buffer<ffi::F32> vw, ffi::Buf
   if (static_cast<int64_t>(sinkage.element_count()) != B * n_rows)
     return ffi::Error::InvalidArgument("sinkage must be (*batch, balls + 1) of the positions' batch");
   const Soil s{n, elastic_modulus, damping, column_area, cell_width, layer, min_normal_z, far};
-  for (int64_t w = 0; w < W; ++w) {
-    const Wheel wheel{radii.typed_data()[w], bands.typed_data()[w], moduli.typed_data()[w]};
-    for (int64_t b0 = 0; b0 < B; b0 += kLanes) {
-      const int nl = static_cast<int>(B - b0 < kLanes ? B - b0 : kLanes);
-      WheelBlock(xw.typed_data(), vw.typed_data(), axle.typed_data(), cells.typed_data(), rows.typed_data(),
-                 sinkage.typed_data(), n_rows, C, wheel, s, W, B, w, b0, nl, force->typed_data(),
-                 load->typed_data(), area->typed_data(), sunk->typed_data(), z_out->typed_data(),
-                 index->typed_data());
+  // the new sinkage is the old one's buffer (aliased), updated in place: a block's wheels all read the old
+  // values, then their updates are applied (as the XLA path's gather, then its scatter-max)
+  float* out = sinkage_new->typed_data();
+  const float* old = sinkage.typed_data();
+  if (out != old) std::memcpy(out, old, sizeof(float) * B * n_rows);
+  std::vector<Wheel> wheels(W);
+  for (int64_t w = 0; w < W; ++w) wheels[w] = {radii.typed_data()[w], bands.typed_data()[w], moduli.typed_data()[w]};
+  std::vector<Updates> upd(W);
+  const int32_t* cell = cells.typed_data();
+  const float* row = rows.typed_data();
+  const auto lanes = [B](int64_t b0) { return static_cast<int>(B - b0 < kLanes ? B - b0 : kLanes); };
+  PrefetchRows(row, cell, C, 0, lanes(0));
+  for (int64_t b0 = 0; b0 < B; b0 += kLanes) {
+    const int nl = lanes(b0);
+    for (int64_t w = 0; w < W; ++w) {
+      if (w + 1 < W)  // the next wheel's rows requested meanwhile (after the last: the next block's first)
+        PrefetchRows(row, cell, C, (w + 1) * B + b0, nl);
+      else if (b0 + kLanes < B)
+        PrefetchRows(row, cell, C, b0 + kLanes, lanes(b0 + kLanes));
+      WheelBlock(xw.typed_data(), vw.typed_data(), axle.typed_data(), cell, row, out, n_rows, C, wheels[w], s, W,
+                 B, w, b0, nl, force->typed_data(), load->typed_data(), area->typed_data(), sunk->typed_data(),
+                 upd[w]);
     }
+    for (int64_t w = 0; w < W; ++w)
+      for (int l = 0; l < nl; ++l) {
+        float* lane = out + (b0 + l) * n_rows;
+        for (int j = 0; j < upd[w].count[l]; ++j) {
+          float* z = lane + upd[w].ball[j][l];
+          *z = upd[w].value[j][l] > *z ? upd[w].value[j][l] : *z;
+        }
+      }
   }
   return ffi::Error::Success();
 }
@@ -289,7 +328,6 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(PhysplanSoilColumns, SoilImpl,
                                   .Ret<ffi::Buffer<ffi::F32>>()
                                   .Ret<ffi::Buffer<ffi::F32>>()
                                   .Ret<ffi::Buffer<ffi::F32>>()
-                                  .Ret<ffi::Buffer<ffi::S32>>()
                                   .Attr<float>("n")
                                   .Attr<float>("elastic_modulus")
                                   .Attr<float>("damping")
