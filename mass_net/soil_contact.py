@@ -464,7 +464,7 @@ class SoilContact(TerrainContact):
             raise ValueError("SoilContact needs its integrator's dt: build the integrator with SoilContact.integrator")
         sinkage, shear = extra["sinkage"], extra["shear"]
         vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
-        cols, sinkage_new = self._ruts(x, v, sinkage)
+        cols, sinkage_new = self.ruts(x, v, sinkage)
         updates = {}
         if not self.spinning:  # towed, or a track drive's sprockets (their force below): the balls' own slip
             tangential, shear_new, _ = self.traction(vw, cols, shear)
@@ -491,26 +491,27 @@ class SoilContact(TerrainContact):
             force, flags = force + rock_force, flags | (rock_flags & ~FLAG_OFF_TERRAIN)
         return force, flags, {"sinkage": sinkage_new, "shear": shear_new, **updates}
 
-    def _ruts(self, x, v, sinkage):
-        """``(cols, sinkage_new)``: :meth:`columns`' ``force``, ``load``, ``area``, ``flags`` and ``axle``, and
-        the permanent sinkage after the step; by the native kernel where it runs (:meth:`runs_native`), whose
-        gradient is the XLA path's."""
+    def ruts(self, x, v, sinkage):
+        """The step's column law: ``(cols, sinkage_new)``, :meth:`columns`' ``force``, ``load``, ``area``,
+        ``flags`` and ``axle`` on the ruts ``sinkage`` ``(*batch, n_balls + 1)``, and the permanent sinkage
+        after the step; by the native kernel where it runs (:meth:`runs_native`), whose gradient is the XLA
+        path's."""
         if not self.runs_native(x):
             return self._xla_ruts(x, v, sinkage)
 
         @jax.custom_vjp
-        def ruts(x, v, sinkage):
+        def native(x, v, sinkage):
             return self._native_ruts(x, v, sinkage)
 
         def forward(x, v, sinkage):
-            return ruts(x, v, sinkage), (x, v, sinkage)
+            return native(x, v, sinkage), (x, v, sinkage)
 
         def backward(saved, cotangents):
             _, pullback = jax.vjp(lambda *args: _real(self._xla_ruts(*args)), *saved)
             return pullback(_real(cotangents))
 
-        ruts.defvjp(forward, backward)
-        return ruts(x, v, sinkage)
+        native.defvjp(forward, backward)
+        return native(x, v, sinkage)
 
     def _xla_ruts(self, x, v, sinkage):
         cols = self.columns(x, v, sinkage)
@@ -594,13 +595,13 @@ class SoilContact(TerrainContact):
         return load > 0, jnp.maximum(jnp.max(cols["depth"], axis=-1), 0.0)
 
 
-#: The column law's outputs the step uses (:meth:`SoilContact._ruts`).
+#: The column law's outputs the step uses (:meth:`SoilContact.ruts`).
 _RUT_KEYS = ("force", "load", "area", "flags", "axle")
 
 
-def _real(ruts):
-    """The differentiable leaves of :meth:`SoilContact._ruts`' value (the flags aside)."""
-    cols, sinkage = ruts
+def _real(value):
+    """The differentiable leaves of :meth:`SoilContact.ruts`' value (the flags aside)."""
+    cols, sinkage = value
     return {k: v for k, v in cols.items() if k != "flags"}, sinkage
 
 
