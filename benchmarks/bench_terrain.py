@@ -16,7 +16,12 @@ that stays fair on a shared machine) and in wall seconds. ``--soil`` adds
 ``{"case": "soil", ...}``: rover6 on its driven wheels on plastic dry sand
 (:mod:`mass_net.soil_contact`: every candidate column evaluated, the sinkage
 of every terrain ball kept per rollout) against the rigid, towed rover on the
-same terrain in the same run, with the memory per rollout of each.
+same terrain in the same run, with the memory per rollout of each. With
+``--native`` the soil line is the soil's column law by the kernel of
+``mass_net/kernels/soil.cc`` against the rigid towed rover on its XLA path
+(``wall_ratio``, ``cpu_ratio``) and with its native contact
+(``native_wall_ratio``, ...), and the soil on its XLA path (``xla_*``),
+the four worlds alternated ``--soil-rounds`` times.
 ``--native`` adds ``{"case": "native", ...}``: the towed rover6 with its
 contact run by the CPU kernel of :mod:`mass_net.native` against the same
 world on its XLA path, alternated, with the ratios of wall and CPU seconds
@@ -194,9 +199,13 @@ def bench(balls_per_side, batch, steps, repeats, nearest=NEAREST, driven=False, 
     }
 
 
-def bench_soil(side, batch, steps, repeats):
-    """rover6 driven on plastic soil (dry sand) against the rigid towed rover, one terrain, one run."""
+def bench_soil(side, batch, steps, repeats, native=False, rounds=2):
+    """rover6 driven on plastic soil (dry sand) against the rigid towed rover, one terrain, one run; ``native``:
+    the soil's column law by the kernel, against the rigid rover on its XLA path and on its native kernel and
+    the soil on its XLA path too (see :func:`bench_soil_native`)."""
     ground = hilly_terrain(side)
+    if native:
+        return bench_soil_native(ground, side, batch, steps, repeats, rounds)
     rigid = bench(side, batch, steps, repeats, ground=ground)
     soft = bench(side, batch, steps, repeats, driven=True, ground=ground, soil=soil_lib.SOILS["dry_sand"])
     return {
@@ -221,6 +230,64 @@ def bench_soil(side, batch, steps, repeats):
         "diverged": soft["diverged"],
         "flagged": soft["flagged"],
     }
+
+
+SOIL_VARIANTS = {  # bench() keywords of the soil line's four worlds under --native
+    "rigid": {},
+    "rigid_native": {"native": True},
+    "soil_xla": {"driven": True, "soil": soil_lib.SOILS["dry_sand"]},
+    "soil": {"driven": True, "soil": soil_lib.SOILS["dry_sand"], "native": True},
+}
+
+
+def bench_soil_native(ground, side, batch, steps, repeats, rounds):
+    """The soil line with the soil's column law by the native kernel: rover6 driven on dry sand with the kernel
+    (``soil``) and on its XLA path (``soil_xla``), the rigid towed rover on its XLA path (``rigid``) and with its
+    native contact (``rigid_native``), ``rounds`` times each in alternation (medians of their medians); the
+    ratios of the soil's throughput with the kernel to both rigid figures, and the soil's without it."""
+    if not native_lib.available():
+        raise SystemExit(f"bench_terrain: {native_lib.reason()}; --soil --native needs the kernels")
+    runs = {name: [] for name in SOIL_VARIANTS}
+    for _ in range(rounds):
+        for name, kwargs in SOIL_VARIANTS.items():
+            runs[name].append(bench(side, batch, steps, repeats, ground=ground, **kwargs))
+    wall = {name: statistics.median(r["wall_s"] for r in rs) for name, rs in runs.items()}
+    cpu = {name: statistics.median(r["cpu_s"] for r in rs) for name, rs in runs.items()}
+    work = batch * steps
+    soft, rigid = runs["soil"][-1], runs["rigid"][-1]
+    row = {
+        "case": "soil",
+        "vehicle": "rover6",
+        "soil": "plastic",
+        "soil_set": "dry_sand",
+        "drive": "wheels",
+        "native": True,
+        "batch": batch,
+        "terrain_side": side,
+        "terrain_balls": ground.n_balls,
+        "steps": steps,
+        "rounds": rounds,
+        "candidates_per_cell": soft["candidates_per_cell"],
+    }
+    for suffix, seconds in (("", wall), ("cpu_", cpu)):
+        row[f"{suffix}rollout_steps_per_s"] = work / seconds["soil"]
+        row[f"{suffix}xla_rollout_steps_per_s"] = work / seconds["soil_xla"]
+        row[f"rigid_{suffix}rollout_steps_per_s"] = work / seconds["rigid"]
+        row[f"rigid_native_{suffix}rollout_steps_per_s"] = work / seconds["rigid_native"]
+    for suffix, seconds in (("wall", wall), ("cpu", cpu)):
+        row[f"{suffix}_ratio"] = seconds["rigid"] / seconds["soil"]  # the kernel's soil over the rigid XLA
+        row[f"native_{suffix}_ratio"] = seconds["rigid_native"] / seconds["soil"]  # over the rigid kernel
+        row[f"xla_{suffix}_ratio"] = seconds["rigid"] / seconds["soil_xla"]  # both on XLA (the line without)
+        row[f"soil_kernel_{suffix}_speedup"] = seconds["soil_xla"] / seconds["soil"]
+    row.update(
+        memory_per_rollout_bytes=soft["memory_per_rollout_bytes"],
+        rigid_memory_per_rollout_bytes=rigid["memory_per_rollout_bytes"],
+        diverged=soft["diverged"],
+        flagged=soft["flagged"],
+        xla_flagged=runs["soil_xla"][-1]["flagged"],
+        flags=" ".join(native_lib.FLAGS),
+    )
+    return row
 
 
 # The check of the C step against the JAX step (relative error of each mass's position after CHECK_STEPS
@@ -352,6 +419,7 @@ def main(argv=None):
     parser.add_argument("--drive", action="store_true", help="add the driven-wheels line (see above)")
     parser.add_argument("--soil", action="store_true", help="add the plastic-soil line (see above)")
     parser.add_argument("--native", action="store_true", help="add the native-kernel line (see above)")
+    parser.add_argument("--soil-rounds", type=int, default=2, help="--soil --native: alternations of its 4 worlds")
     parser.add_argument(
         "--nearest", default=str(NEAREST), help=f"candidates the law runs on: a number (default {NEAREST}) or 'all'"
     )
@@ -382,7 +450,7 @@ def main(argv=None):
     if args.drive:
         emit(bench_drive(min(args.sides), big, args.steps, args.repeats, nearest), args.json)
     if args.soil:
-        emit(bench_soil(min(args.sides), big, args.steps, args.repeats), args.json)
+        emit(bench_soil(min(args.sides), big, args.steps, args.repeats, args.native, args.soil_rounds), args.json)
     if args.native:
         limit = next((r["rollout_steps_per_s"] for r in rows if r["case"] == "limit"), None)
         rows.append(bench_native(min(args.sides), big, args.steps, args.repeats, nearest, limit))
