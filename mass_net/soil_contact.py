@@ -275,33 +275,40 @@ class SoilContact(TerrainContact):
         candidate's total sinkage under the wheel, m, ``-FAR`` where none),
         ``index`` (the candidates' ball indices) and ``flags``.
         """
-        idx_m = self.masses
-        xw = jnp.take(x, idx_m, axis=1, mode=IN_RANGE)
-        vw = jnp.take(v, idx_m, axis=1, mode=IN_RANGE)
-        cells, inside = self.grid.cells(xw[:2])
-        floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
-        if self.relief is not None:  # the ground under each contact ball moves by the relief there
-            lift = self.relief.at(xw[0], xw[1])  # (W, *b)
-            floor = floor + lift
-        else:
-            lift = None
-        a = None
-        if self.law == "rolling":
-            a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
-            axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
-            a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
+        xw, vw, cells, inside, floor, lift, a = self._wheels(x, v)
         # The law in a branch of its own, skipped when no contact is over the grid (every candidate the far
         # padding ball): as for the rigid contact's law (mass_net.contacts), the branch keeps XLA CPU from fusing
         # the law into each consumer of its outputs (the sinkage's scatter recomputed the columns' law).
         operands = (xw, vw, cells, a, lift, sinkage)
         out = lax.cond(jnp.any(inside), self._column_law, self._no_columns, operands)
-        over = (xw[2] < floor) | (out.pop("sunk") > self.max_sinkage)
+        out["flags"] = self._flags(xw, floor, inside, out.pop("sunk"))
+        out["axle"] = None if self.shape != "cylinder" else a
+        return out
+
+    def _wheels(self, x, v):
+        """``(xw, vw, cells, inside, floor, lift, a)``: the contact balls' positions and velocities, cells, cell
+        floors, the relief's lift under them (``None`` without a relief) and their unit axles (``None``: balls)."""
+        xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)
+        vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
+        cells, inside = self.grid.cells(xw[:2])
+        floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
+        lift = None
+        if self.relief is not None:  # the ground under each contact ball moves by the relief there
+            lift = self.relief.at(xw[0], xw[1])  # (W, *b)
+            floor = floor + lift
+        a = None
+        if self.law == "rolling":
+            a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
+            axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
+            a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
+        return xw, vw, cells, inside, floor, lift, a
+
+    def _flags(self, xw, floor, inside, sunk):
+        over = (xw[2] < floor) | (sunk > self.max_sinkage)
         flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
             jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
         )
-        out["flags"] = flags.astype(jnp.int32)
-        out["axle"] = None if self.shape != "cylinder" else a
-        return out
+        return flags.astype(jnp.int32)
 
     def _column_law(self, operands):
         """The columns' law (see :meth:`columns`): its dict without ``flags`` and ``axle``, with ``sunk`` (the
@@ -527,25 +534,21 @@ class SoilContact(TerrainContact):
 
     def _native_ruts(self, x, v, sinkage):
         """:meth:`_xla_ruts` by the kernel of ``mass_net/kernels/soil.cc``: the column law and the sinkage's update."""
-        xw = jnp.take(x, self.masses, axis=1, mode=IN_RANGE)
-        vw = jnp.take(v, self.masses, axis=1, mode=IN_RANGE)
-        cells, inside = self.grid.cells(xw[:2])
-        floor = jnp.take(self._floors(x.dtype), cells, axis=0, mode=IN_RANGE)
-        a_idx, b_idx = self.axles[:, 0], self.axles[:, 1]
-        axle = jnp.take(x, b_idx, axis=1, mode=IN_RANGE) - jnp.take(x, a_idx, axis=1, mode=IN_RANGE)
-        a = vectors.direction(tuple(axle[c] for c in range(3)))[1]
+        xw, vw, cells, inside, floor, _, a = self._wheels(x, v)
         half_cell = 0.5 * math.sqrt(self.area)
         bands = np.float32(0.5) * self.widths.astype(np.float32) + np.float32(half_cell)  # as the XLA law rounds it
+        moduli = self.soil.k_c / self.widths + self.soil.k_phi
+        rows = self._rows(jnp.float32)
         force, load, area, sunk, sinkage_new = native_lib.soil_columns(
             xw,
             vw,
             jnp.stack(a),
             cells,
-            self._rows(jnp.float32),
+            rows,
             sinkage,
             self.radii,
             bands,
-            self.soil.k_c / self.widths + self.soil.k_phi,
+            moduli,
             soil=self.soil,
             area=self.area,
             cell_width=2.0 * half_cell,
@@ -553,19 +556,15 @@ class SoilContact(TerrainContact):
             min_normal_z=MIN_NORMAL_Z,
             far=FAR,
         )
-        over = (xw[2] < floor) | (sunk > self.max_sinkage)
-        flags = jnp.where(jnp.any(~inside, axis=0), FLAG_OFF_TERRAIN, 0) | jnp.where(
-            jnp.any(over, axis=0), FLAG_CONTACT_OVERFLOW, 0
-        )
-        cols = {"force": tuple(force), "load": load, "area": area, "flags": flags.astype(jnp.int32), "axle": a}
-        return cols, sinkage_new
+        flags = self._flags(xw, floor, inside, sunk)
+        return {"force": tuple(force), "load": load, "area": area, "flags": flags, "axle": a}, sinkage_new
 
     def runs_native(self, x) -> bool:
         """Whether the step's column law runs the native kernel for kernel positions ``x``: built with ``native``,
         the exact law of cylindrical (rolling) wheels, float32, no relief (see :mod:`mass_net.native`)."""
         if not self.native or self.shape != "cylinder" or self.smooth or self.relief is not None:
             return False
-        if x.dtype != jnp.float32:
+        if x.dtype != jnp.float32:  # float64: the XLA path
             return False
         if not native_lib.available():
             native_lib.warn_unavailable()
