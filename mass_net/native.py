@@ -5,6 +5,10 @@ exact law for towed rolling wheels through the XLA FFI custom call of
 ``mass_net/kernels/contact.cc`` instead of its XLA program, where it can (see
 :func:`supports`); the XLA path stays the reference that the tests compare
 the kernel with, and the path every other case, accelerators included, runs.
+:class:`~mass_net.soil_contact.SoilContact` built with ``native=True`` runs
+its exact column law on cylindrical wheels through the kernel of
+``mass_net/kernels/soil.cc`` (:func:`soil_columns`; its per-ball sinkage
+updated in place), built into the same library.
 
 The kernel does what :meth:`~mass_net.contacts.TerrainContact.pair_terms`
 and the rolling law do: each wheel's cell row of candidates, the overlap of

@@ -82,7 +82,10 @@ Top level (required unless a default is given):
   towed rolling wheels (rover6, rigid6 on a rigid terrain) in float32 through
   the CPU kernel of :mod:`mass_net.native`, built on first use with the system's
   C++ compiler (without one: a warning, and the XLA path); the same results to
-  float32 rounding, faster on the CPU. Other cases run the XLA path.
+  float32 rounding, faster on the CPU. On plastic soil (``[terrain] soil =
+  "plastic"``) it runs the soil's column law under rolling wheels, towed or
+  driven, by the kernel of ``mass_net/kernels/soil.cc`` (and the rocks' rigid
+  law by the first). Other cases run the XLA path.
 
 ``[vehicle]`` (required):
 

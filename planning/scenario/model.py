@@ -62,7 +62,8 @@ class _Params(Mapping):
 @dataclasses.dataclass(frozen=True)
 class Sim:
     """Time integration. ``dt``, ``duration``, ``settle`` in s; ``drag`` in N*s/m (per mass); ``native_contact``:
-    the rigid terrain contact of rolling wheels by the CPU kernel of :mod:`mass_net.native`."""
+    the rigid terrain contact of rolling wheels (on plastic soil: the soil's column law) by the CPU kernels of
+    :mod:`mass_net.native`."""
 
     dt: float = 0.001
     duration: float = 30.0
