@@ -1,10 +1,14 @@
-"""Native CPU kernels behind ``jax.ffi``: the rigid terrain contact of rolling wheels, written for the machine.
+"""Native CPU kernels behind ``jax.ffi``: the contacts written for the machine (terrain, soil, obstacles).
 
 :class:`~mass_net.contacts.TerrainContact` built with ``native=True`` runs its
 exact law for towed rolling wheels through the XLA FFI custom call of
 ``mass_net/kernels/contact.cc`` instead of its XLA program, where it can (see
 :func:`supports`); the XLA path stays the reference that the tests compare
 the kernel with, and the path every other case, accelerators included, runs.
+:class:`~mass_net.soil_contact.SoilContact` built with ``native=True`` runs
+its exact column law on cylindrical wheels through the kernel of
+``mass_net/kernels/soil.cc`` (:func:`soil_columns`; its per-ball sinkage
+updated in place), built into the same library.
 
 The kernel does what :meth:`~mass_net.contacts.TerrainContact.pair_terms`
 and the rolling law do: each wheel's cell row of candidates, the overlap of
@@ -70,6 +74,7 @@ __all__ = [
     "FLAGS",
     "HANDLERS",
     "OBSTACLES_TARGET",
+    "SOIL_TARGET",
     "SOURCE",
     "TARGET",
     "available",
@@ -80,6 +85,7 @@ __all__ = [
     "origin",
     "reason",
     "rolling_contact",
+    "soil_columns",
 ]
 
 SOURCE = KERNELS / "contact.cc"  # the rolling contact's kernel; it includes rolling_law.h (shared with the C limit)
@@ -90,7 +96,13 @@ TARGET = "physplan_rolling_contact"
 #: The generalized obstacles' buttress law (the planar train's contact, ``kernels/obstacles.cc``):
 #: :func:`obstacle_forces`.
 OBSTACLES_TARGET = "physplan_obstacles"
-HANDLERS = {TARGET: "PhysplanRollingContact", OBSTACLES_TARGET: "PhysplanObstacles"}
+#: The plastic soil's column law (``kernels/soil.cc``): :func:`soil_columns`.
+SOIL_TARGET = "physplan_soil_columns"
+HANDLERS = {
+    TARGET: "PhysplanRollingContact",
+    OBSTACLES_TARGET: "PhysplanObstacles",
+    SOIL_TARGET: "PhysplanSoilColumns",
+}
 #: The first-use build's flags: the kernels' (:data:`mass_net.kernel_sources.COMPILE_FLAGS`) and a shared library's.
 FLAGS = (*COMPILE_FLAGS, "-shared", "-fPIC")
 INSTALLED = "mass_net._kernels"  # the extension module built at install (CMakeLists.txt)
@@ -290,4 +302,57 @@ def obstacle_forces(xw, vw, cells, table, centers, radii, hull_radii, law):
         radii.astype(f32),
         jnp.asarray(hull_radii, f32),
         jnp.asarray(law, f32),
+    )
+
+
+def soil_columns(
+    xw, vw, axle, cells, rows, sinkage, radii, bands, moduli, *, soil, area, cell_width, layer, min_normal_z, far
+):
+    """The column law of :class:`~mass_net.soil_contact.SoilContact` on cylindrical wheels, by the native kernel.
+
+    Args:
+      xw, vw: ``(3, n_wheels, *batch)`` float32 positions and velocities of the wheels (kernel layout).
+      axle: ``(3, n_wheels, *batch)`` each wheel's unit axle vector.
+      cells: ``(n_wheels, *batch)`` int32, each wheel's cell (the grid's outside row where off the grid).
+      rows: ``(n_cells + 1, 4, capacity)`` float32, :meth:`~mass_net.soil_contact.SoilContact.rows`.
+      sinkage: ``(*batch, n_balls + 1)`` float32, the permanent sinkage per terrain ball (rollout-major).
+      radii, bands, moduli: ``(n_wheels,)`` float32: ``R``, ``b / 2 + h`` (the band a column's share counts
+        in: the wheel's half width and the column's) and ``k_c / b + k_phi``.
+      soil: the :class:`~mass_net.soil.Soil` (its ``n``, ``elastic_modulus``, ``damping``).
+      area, cell_width, layer: the column's area (m^2), its width ``2 h`` (m) and the layer's depth (m).
+      min_normal_z, far: :data:`~mass_net.soil_contact.MIN_NORMAL_Z` and the grid's ``FAR`` (m).
+
+    Returns ``(force (3, n_wheels, *batch), load, area, sunk (n_wheels, *batch), sinkage)``: the force on each
+    wheel, its vertical load (N), touched area (m^2) and deepest total sinkage under it (m, ``-far`` where
+    none), as the XLA law's, and the permanent sinkage after the step (the input's buffer, updated in place
+    where the columns press: see ``mass_net/kernels/soil.cc``).
+    """
+    wheel = xw.shape[1:]
+    out = (
+        jax.ShapeDtypeStruct(xw.shape, jnp.float32),
+        jax.ShapeDtypeStruct(wheel, jnp.float32),
+        jax.ShapeDtypeStruct(wheel, jnp.float32),
+        jax.ShapeDtypeStruct(wheel, jnp.float32),
+        jax.ShapeDtypeStruct(sinkage.shape, jnp.float32),
+    )
+    call = jax.ffi.ffi_call(SOIL_TARGET, out, vmap_method="sequential", input_output_aliases={5: 4})
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return call(
+        xw,
+        vw,
+        axle,
+        cells.astype(jnp.int32),
+        rows,
+        sinkage,
+        f32(radii),
+        f32(bands),
+        f32(moduli),
+        n=np.float32(soil.n),
+        elastic_modulus=np.float32(soil.elastic_modulus),
+        damping=np.float32(soil.damping),
+        column_area=np.float32(area),
+        cell_width=np.float32(cell_width),
+        layer=np.float32(layer),
+        min_normal_z=np.float32(min_normal_z),
+        far=np.float32(far),
     )
