@@ -213,12 +213,13 @@ def test_gradient_of_a_teleoperation_loss_wrt_the_coupling_gains_matches_central
         return analysis.transparency_error(tele, c, hands, g, dtype=jnp.float64)
 
     x = jnp.asarray([200.0, 0.2])
-    grad = np.asarray(jax.grad(loss)(x))
+    grad = np.asarray(jax.jit(jax.grad(loss))(x))
+    value = jax.jit(loss)  # one program for the four differences: eagerly, each call compiled its scan anew
     fd = []
     for i, step in enumerate((1e-3, 1e-6)):
         e = np.zeros(2)
         e[i] = step
-        fd.append((float(loss(x + e)) - float(loss(x - e))) / (2 * step))
+        fd.append((float(value(x + e)) - float(value(x - e))) / (2 * step))
     np.testing.assert_allclose(grad, fd, rtol=1e-4)
     assert np.all(np.abs(grad) > 0)
 
