@@ -157,6 +157,15 @@ def test_version_names_physplan_jax_and_jaxlib(capsys):
     assert line == f"physplan {physplan} (jax {jax.__version__}, jaxlib {jaxlib.__version__})\n"
 
 
+def test_the_reused_parser_keeps_no_option_from_an_earlier_command_line():
+    assert cli.parser() is cli.parser()  # built once a process
+    first = cli.parser().parse_args(["evaluate", "a.toml", "--csv", "x.csv", "--record-every", "0.5", "--resume"])
+    assert (first.scenario, first.csv, first.record_every, first.resume) == ("a.toml", "x.csv", 0.5, True)
+    again = cli.parser().parse_args(["evaluate"])
+    fresh = cli.build_parser().parse_args(["evaluate"])
+    assert vars(again) == vars(fresh) and again.csv is None and not again.resume
+
+
 def test_default_scenario_is_the_corridor_and_passes(capsys):
     assert cli.main(["evaluate", "--quiet"]) == 0
     out = capsys.readouterr().out
