@@ -24,8 +24,6 @@ import os
 import sys
 from pathlib import Path
 
-import nbclient  # the [notebooks] extra, which [test] pulls in
-import nbformat
 import numpy as np
 import pytest
 
@@ -73,6 +71,11 @@ print(_json.dumps({"figures": len(_physplan_figures), "python": _sys.executable,
 
 def run_notebook(name, tmp_path):
     """Execute notebook ``name`` in a fresh kernel; ``(results it saved, executed cells, kernel report)``."""
+    # imported here, not at collection: nbformat's jsonschema builds its format grammars on import (2.3 CPU s
+    # that every pytest process collecting this module paid, running notebooks or not)
+    import nbclient  # the [notebooks] extra, which [test] pulls in
+    import nbformat
+
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
     nb.cells = [nbformat.v4.new_code_cell(COUNT_FIGURES), *nb.cells, nbformat.v4.new_code_cell(REPORT)]
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MPLBACKEND")}
