@@ -211,8 +211,9 @@ def test_checkpointed_gradient_equals_plain_gradient(x64):
         final, traj = rollout(sim, state, params, 400, every=100, checkpoint=checkpoint)
         return jnp.sum(final.position[:, 2]) + jnp.sum(traj.position[:, :, 0] ** 2)
 
-    plain = jax.grad(loss)(net.params, False)
-    remat = jax.grad(loss)(net.params, True)
+    grad = jax.jit(jax.grad(loss), static_argnums=1)  # one program each way: eagerly, grad's own ops ran one by one
+    plain = grad(net.params, False)
+    remat = grad(net.params, True)
     assert_trees_close(remat, plain, rtol=1e-10, atol=1e-12)
 
 
