@@ -2,7 +2,8 @@
 
 The laws of a plastic ground (paper 3.2: the terrain's interaction laws "are
 selected according to the physical characteristics of the ground"), used by
-:class:`~mass_net.soil_contact.SoilContact`:
+:class:`~mass_net.soil_contact.SoilContact` (the shear's, on a shear displacement
+per contact, by :func:`~mass_net.soil_traction.traction`):
 
 * **pressure-sinkage** (Bekker, Wong): under a contact of width ``b`` (m) the
   soil yields at the pressure ``p = (k_c / b + k_phi) z^n`` (Pa) at the total

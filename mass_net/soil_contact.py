@@ -20,16 +20,9 @@ wheel along the surface's inward normal (towards the axle) with the vertical
 component ``p A f`` (``f`` the share of the column's width under the wheel),
 Bekker's vertical pressure on the horizontal projection of the contact.
 
-Traction (Janosi-Hanamoto): per contact a shear displacement ``j`` (key
-``"shear"``, two components in the contact's tangent plane: along the wheel's
-heading and along its axle) integrates the contact's slip velocity while it
-touches (reset when it does not), clipped at ``7 K`` where the law has
-saturated; the soil's tangential force on the contact is ``-(A c + W tan phi)
-(1 - exp(-|j| / K)) j / |j|`` with ``A`` the touched area and ``W`` the
-vertical load. A towed rolling wheel slips only across its plane (along its
-heading it rolls, against the ground law's rolling resistance; the
-compaction of fresh soil ahead of it resists too, through the columns' normal
-forces); a ball contact slips in both directions.
+Traction: the soil's tangential force on each contact, Janosi-Hanamoto's on a
+shear displacement per contact (key ``"shear"``), is
+:func:`mass_net.soil_traction.traction`'s.
 
 Rocks stay rigid: their balls are a separate :class:`TerrainContact`
 (``rocks``) whose forces are added.
@@ -45,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mass_net import laws, vectors
+from mass_net import laws, soil_traction, vectors
 from mass_net import native as native_lib
 from mass_net import soil as soil_lib
 from mass_net.contact_grid import FAR, IN_RANGE, ContactGrid
@@ -56,14 +49,10 @@ from mass_net.soil import column_area, column_reach
 __all__ = [
     "LAYER_DEPTH",
     "MIN_NORMAL_Z",
-    "SHEAR_SATURATION",
     "SoilContact",
     "soil_contact",
 ]
 
-#: ``|j|`` is clipped at this many shear moduli ``K``: there ``1 - exp(-7) = 0.999`` of the strength is
-#: mobilised, and a reversed slip unwinds the displacement in a bounded time.
-SHEAR_SATURATION = 7.0
 #: The smallest upward component of the wheel's surface normal a column pushes at (the force's horizontal part
 #: grows like ``1 / n_z`` towards the wheel's equator).
 MIN_NORMAL_Z = 0.2
@@ -409,61 +398,24 @@ class SoilContact(TerrainContact):
         return lane * n_rows + index
 
     def traction(self, vw, cols, shear, belt=None):
-        """``(force, j, traction)``: the soil's tangential force on each contact (a tuple-vector), the new
-        shear displacement ``(2, W, *batch)`` and the force's component along the wheel's heading (N).
-
-        ``belt``: the driven wheels' rim speeds ``omega r`` (m/s), whose slip ``v - omega r`` along the
-        heading shears the soil (towed rolling wheels: none along the heading)."""
-        s = self.soil
-        smooth, w = self.smooth, self.smoothing
-        load = cols["load"]
-        n_dir = vectors.direction(cols["force"])[1]
-        up = (jnp.zeros_like(load), jnp.zeros_like(load), jnp.ones_like(load))
-        n_dir = tuple(jnp.where(load > 0, nk, uk) for nk, uk in zip(n_dir, up))
-        v = tuple(vw[c] for c in range(3))
-        if cols["axle"] is not None:
-            side = vectors.direction(vectors.perpendicular(cols["axle"], n_dir))[1]
-        else:
-            east = (jnp.ones_like(load), jnp.zeros_like(load), jnp.zeros_like(load))
-            side = vectors.direction(vectors.perpendicular(east, n_dir))[1]
-        ahead = (
-            side[1] * n_dir[2] - side[2] * n_dir[1],
-            side[2] * n_dir[0] - side[0] * n_dir[2],
-            side[0] * n_dir[1] - side[1] * n_dir[0],
+        """:func:`~mass_net.soil_traction.traction` on the :meth:`columns`' ``cols`` at the contacts' velocities
+        ``vw`` and shear displacement ``shear``: ``(force, j, along)``; ``belt``: driven wheels' rim speeds."""
+        return soil_traction.traction(
+            self.soil,
+            vw,
+            cols["force"],
+            cols["load"],
+            cols["area"],
+            shear,
+            self.dt,
+            axle=cols["axle"],
+            rolling=self.shape == "cylinder",
+            belt=belt,
+            rolling_resistance=self.rolling_resistance,
+            slip_velocity=self.slip_velocity,
+            smooth=self.smooth,
+            smoothing=self.smoothing,
         )
-        v_ahead, v_side = vectors.dot(v, ahead), vectors.dot(v, side)
-        rolling = self.shape == "cylinder"
-        if belt is not None:
-            ahead_rate = v_ahead - belt
-        else:
-            ahead_rate = jnp.zeros_like(v_ahead) if rolling else v_ahead
-        rate = (ahead_rate, v_side)
-        touching = load > 0
-        j = tuple(jnp.where(touching, shear[k] + self.dt * rate[k], 0.0) for k in range(2))
-        size = vectors.safe_sqrt(j[0] * j[0] + j[1] * j[1])
-        cap = SHEAR_SATURATION * s.shear_modulus
-        clip = jnp.where(size > cap, cap / jnp.where(size > cap, size, 1.0), 1.0)
-        j = tuple(jk * clip for jk in j)
-        size = size * clip
-        strength = cols["area"] * s.cohesion + load * s.tan_phi
-        mobilised = strength * soil_lib.shear_fraction(size, s.shear_modulus, smooth=smooth, smoothing=w)
-        inv = jnp.where(size > 0, 1.0 / jnp.where(size > 0, size, 1.0), 0.0)
-        along = -mobilised * inv * j[0]
-        force = vectors.add(vectors.scale(along, ahead), vectors.scale(-mobilised * inv * j[1], side))
-        if rolling:
-            rolling_force = (
-                load
-                * self._rolling_coefficient(load)
-                * laws.coulomb_fraction(jnp.abs(v_ahead), self.slip_velocity, smooth)
-            )
-            force = vectors.add(force, vectors.scale(-rolling_force * jnp.sign(v_ahead), ahead))
-        return force, jnp.stack(j), along
-
-    def _rolling_coefficient(self, like):
-        value = self.rolling_resistance
-        if isinstance(value, float) or jnp.ndim(value) == 0:
-            return value
-        return jnp.reshape(jnp.asarray(value, like.dtype), (1, *jnp.shape(value)))
 
     def __call__(self, x, v, params_k, step, extra):
         """The force hook: ``(force (dim, n, *batch), flags, {"sinkage", "shear"})``."""
