@@ -16,14 +16,13 @@ every candidate, the ``nearest`` deepest (the order of
 :func:`~mass_net.contacts.largest`), the exact rolling law on them, summed in
 that order, with the overflow test. Each rollout is computed alone, 16
 rollouts to a vector, the last block padded: a rollout's result does not
-depend on its batch (bitwise). It rounds as XLA CPU's program nearly does: its
-``rsqrt`` (the hardware estimate and one Newton step) and FMAs where the
-compiler contracts multiply-adds (``mass_net/kernels/contact.cc`` asks GCC for
-it; LLVM contracts them in XLA's program): rover6's wheel forces on hills
-within 6e-8 of XLA's (72 % of them to the bit; 7e-6 and 9 % with every product
-rounded and 1/sqrt), the positions after 100 steps on hills XLA's to the bit
-here. After 1,000 steps on hills the contacts' chaos amplifies what is left to
-about 3e-4 (XLA float32 and float64 part by 4e-4 there).
+depend on its batch (bitwise). It rounds nearly as XLA CPU's program does:
+FMAs where the compiler contracts multiply-adds (``mass_net/kernels/contact.cc``
+asks GCC for it; LLVM contracts them in XLA's program), but ``1/sqrtf`` for
+XLA's ``rsqrt`` (its hardware estimate, a scalar intrinsic in C, kept the law's
+loop scalar: 0.6x the speed). After 1,000 steps on hills the contacts' chaos
+amplifies rounding differences to about 3e-4 (XLA float32 and float64 part by
+4e-4 there).
 
 :class:`~planning.obstacles.GeneralizedObstacles` built with ``native=True``
 (the planar train's contact: its hull balls against the channel's border

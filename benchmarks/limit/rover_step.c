@@ -179,14 +179,10 @@ static void block_steps(const World *w, float x[3][MAX_MASSES][LANES], float d[3
                 SIMD for (int l = 0; l < LANES; ++l) {
                     const float *t = &tab[0][0] + order[j][l] * LANES + l;
                     /* rolling_terms (mass_net/kernels/rolling_law.h): the force on the ball, summed in order */
-                    float f[3] = {fx[l], fy[l], fz[l]};
                     physplan_rolling_law(x[0][m][l] - t[0], x[1][m][l] - t[C * LANES], x[2][m][l] - t[2 * C * LANES],
                                          v[0][m][l], v[1][m][l], v[2][m][l], x[0][ib][l] - x[0][ia][l],
                                          x[1][ib][l] - x[1][ia][l], x[2][ib][l] - x[2][ia][l], t[3 * C * LANES] + rw, kc,
-                                         zc, mu, crr, veps, f);
-                    fx[l] = f[0];
-                    fy[l] = f[1];
-                    fz[l] = f[2];
+                                         zc, mu, crr, veps, &fx[l], &fy[l], &fz[l]);
                 }
             }
             SIMD for (int l = 0; l < LANES; ++l) {

@@ -11,25 +11,12 @@
 #include <cstring>
 
 // Contract multiply-adds into FMAs as XLA CPU's program does (LLVM contracts across expressions; GCC's choices
-// agree with most of its: 72 % of rover6's wheel forces on hills to the bit, against 9 % without)
+// agree with most of its). XLA's rsqrt (the hardware estimate and a Newton step) is not copied: as a scalar
+// intrinsic it kept the law's loop scalar, and the kernel ran at 0.6x XLA's program (1/sqrtf vectorises).
 #if defined(__clang__)
 #pragma clang fp contract(fast)
 #else
 #pragma GCC optimize("fp-contract=fast")
-#endif
-#if defined(__SSE__)
-#include <immintrin.h>
-// lax.rsqrt as XLA CPU emits it on x86: the hardware estimate (rsqrtss: the table of vrsqrtps) and one Newton step,
-// y + (-y/2)(x y y - 1), with its two FMAs (read from XLA's object code). Not at +0, +inf or subnormals, where
-// XLA keeps the estimate: the law asks it only of a positive squared length.
-static inline float physplan_xla_rsqrt(float x) {
-  float y = _mm_cvtss_f32(_mm_rsqrt_ss(_mm_set_ss(x)));
-  float t = x * y;
-  float h = y * -0.5f;
-  float e = __builtin_fmaf(t, y, -1.0f);
-  return __builtin_fmaf(h, e, y);
-}
-#define PHYSPLAN_RSQRT(x) physplan_xla_rsqrt(x)
 #endif
 #include "rolling_law.h"
 #include "xla/ffi/api/ffi.h"
@@ -124,13 +111,9 @@ void WheelBlock(const float* xw, const float* vw, const float* ax, const int32_t
   for (int j = 0; j < K; ++j) {
 #pragma omp simd
     for (int l = 0; l < kLanes; ++l) {
-      float f[3] = {fx[l], fy[l], fz[l]};
       gs[l] += physplan_rolling_law(px[l] - sel[j][0][l], py[l] - sel[j][1][l], pz[l] - sel[j][2][l], vx_[l],
                                     vy_[l], vz_[l], ax_[l], ay_[l], az_[l], sel[j][3][l] + radius, law.stiffness,
-                                    law.damping, law.friction, law.rolling, law.slip_velocity, f);
-      fx[l] = f[0];
-      fy[l] = f[1];
-      fz[l] = f[2];
+                                    law.damping, law.friction, law.rolling, law.slip_velocity, &fx[l], &fy[l], &fz[l]);
     }
   }
   for (int l = 0; l < nl; ++l) {

@@ -2,11 +2,12 @@
  * C code that mirrors it: the native contact kernel (contact.cc) and the limit (benchmarks/limit/rover_step.c).
  *
  * d = wheel - ball centre, dv = the wheel's velocity, a = its axle vector, distance = the ball's radius plus the
- * wheel's. Adds the force on the ball (add(lateral, longitudinal, -g u)) to f[0..2] and returns the normal
- * magnitude g (N). Every operation in the Python law's order; the FMAs are the compiler's to form or not
- * (-ffp-contract: the limit rounds every product, contact.cc contracts as XLA does). PHYSPLAN_RSQRT(x), 1/sqrt(x)
- * unless defined before this header, is the direction's reciprocal length (contact.cc: XLA's rsqrt). Valid C99
- * and C++.
+ * wheel's. Adds the force on the ball (add(lateral, longitudinal, -g u)) to *fx, *fy, *fz and returns the
+ * normal magnitude g (N); three pointers, not an array: a local array kept the caller's simd loop scalar (GCC 12,
+ * "data ref analysis failed": the kernel at 0.6x XLA's program). Every operation in the Python law's order; the
+ * FMAs are the compiler's to form or not (-ffp-contract: the limit rounds every product, contact.cc contracts as
+ * XLA does). PHYSPLAN_RSQRT(x), 1/sqrt(x) unless defined before this header, is the direction's reciprocal
+ * length. Valid C99 and C++.
  */
 #ifndef PHYSPLAN_ROLLING_LAW_H
 #define PHYSPLAN_ROLLING_LAW_H
@@ -32,7 +33,7 @@ static inline float physplan_min1(float a) { return a < 1.0f ? a : 1.0f; }
 
 static inline float physplan_rolling_law(float dx, float dy, float dz, float vx, float vy, float vz, float ax,
                                          float ay, float az, float distance, float stiffness, float damping,
-                                         float friction, float rolling, float slip_velocity, float f[3]) {
+                                         float friction, float rolling, float slip_velocity, float *fx, float *fy, float *fz) {
     float r, ux, uy, uz;
     PHYSPLAN_DIRECTION(dx, dy, dz, r, ux, uy, uz);
     float wv = vx * ux + vy * uy + vz * uz;
@@ -55,9 +56,9 @@ static inline float physplan_rolling_law(float dx, float dy, float dz, float vx,
     PHYSPLAN_DIRECTION(lonx, lony, lonz, s_lon, t2x, t2y, t2z);
     float lat = g * friction * physplan_min1(s_lat / slip_velocity);
     float lon = g * rolling * physplan_min1(s_lon / slip_velocity);
-    f[0] += lat * t1x + lon * t2x + -g * ux;
-    f[1] += lat * t1y + lon * t2y + -g * uy;
-    f[2] += lat * t1z + lon * t2z + -g * uz;
+    *fx += lat * t1x + lon * t2x + -g * ux;
+    *fy += lat * t1y + lon * t2y + -g * uy;
+    *fz += lat * t1z + lon * t2z + -g * uz;
     return g;
 }
 
