@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from mass_net import NetworkBuilder, batch_rollout, contacts, kernel_sources, native, terrain, vehicles
+from tests.worlds import scattered_starts
 
 # skipped only where there is nothing to build the kernels with; with a compiler, a kernel that fails to build
 # fails test_the_kernels_build_where_there_is_a_compiler (an install's failed build falls back silently)
@@ -62,20 +63,9 @@ def _world(native_on, side=48, smooth=False, flat=False, pull=30.0, radius=RADIU
 
 
 def _starts(net, rover, target, ground, batch, seed=0):
-    rng = np.random.default_rng(seed)
-    x0, y0, x1, y1 = ground.bounds
-    local = np.asarray(net.positions, np.float64)
-    out = np.empty((batch,) + local.shape)
-    for i in range(batch):
-        cx, cy = rng.uniform(x0 + 2, x1 - 2), rng.uniform(y0 + 2, y1 - 2)
-        heading = rng.uniform(0, 2 * np.pi)
-        c, s = np.cos(heading), np.sin(heading)
-        p = local.copy()
-        p[:, :2] = local[:, :2] @ np.array([[c, -s], [s, c]]).T + (cx, cy)
-        near = np.linalg.norm(ground.centers[:, :2] - (cx, cy), axis=1) < 1.0
-        p[:, 2] += np.max(ground.centers[near, 2]) + ground.radius + 0.03
+    out, frames = scattered_starts(net, ground, batch, margin=2.0, seed=seed)
+    for p, (cx, cy, c, s) in zip(out, frames):
         p[target] = (cx + 3 * c, cy + 3 * s, p[rover.reference[0], 2])
-        out[i] = p
     return jnp.asarray(out, jnp.float32)
 
 

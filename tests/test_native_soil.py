@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from mass_net import NetworkBuilder, batch_rollout, drive, native, soil, soil_contact, terrain, vehicles
+from tests.worlds import scattered_starts
 
 pytestmark = pytest.mark.skipif(not native.available(), reason=f"native kernel unavailable: {native.reason()}")
 
@@ -41,20 +42,7 @@ def _world(native_on, smooth=False, side=32):
 
 
 def _starts(net, rover, ground, batch, seed=0):
-    rng = np.random.default_rng(seed)
-    x0, y0, x1, y1 = ground.bounds
-    local = np.asarray(net.positions, np.float64)
-    out = np.empty((batch,) + local.shape)
-    for i in range(batch):
-        cx, cy = rng.uniform(x0 + 1.5, x1 - 1.5), rng.uniform(y0 + 1.5, y1 - 1.5)
-        heading = rng.uniform(0, 2 * np.pi)
-        c, s = np.cos(heading), np.sin(heading)
-        p = local.copy()
-        p[:, :2] = local[:, :2] @ np.array([[c, -s], [s, c]]).T + (cx, cy)
-        near = np.linalg.norm(ground.centers[:, :2] - (cx, cy), axis=1) < 1.0
-        p[:, 2] += np.max(ground.centers[near, 2]) + ground.radius + 0.03
-        out[i] = p
-    return jnp.asarray(out, jnp.float32)
+    return jnp.asarray(scattered_starts(net, ground, batch, margin=1.5, seed=seed)[0], jnp.float32)
 
 
 @pytest.fixture(scope="module")

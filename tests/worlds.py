@@ -90,3 +90,23 @@ def vehicle_world(
     hook = contacts.terrain_contact(ground, vehicle, **contact)
     sim = hook.integrator(net.topology, dt, gravity=(0.0, 0.0, -9.81))
     return net, sim, hook, vehicle
+
+
+def scattered_starts(net, ground, batch, *, margin, seed=0):
+    """``batch`` copies of a vehicle's positions, each at a random place (``margin`` m inside the terrain's bounds)
+    and heading, lifted 3 cm above the highest terrain ball within 1 m; also each start's ``(cx, cy, cos, sin)``."""
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = ground.bounds
+    local = np.asarray(net.positions, np.float64)
+    out = np.empty((batch,) + local.shape)
+    frames = np.empty((batch, 4))
+    for i in range(batch):
+        cx, cy = rng.uniform(x0 + margin, x1 - margin), rng.uniform(y0 + margin, y1 - margin)
+        heading = rng.uniform(0, 2 * np.pi)
+        c, s = np.cos(heading), np.sin(heading)
+        p = local.copy()
+        p[:, :2] = local[:, :2] @ np.array([[c, -s], [s, c]]).T + (cx, cy)
+        near = np.linalg.norm(ground.centers[:, :2] - (cx, cy), axis=1) < 1.0
+        p[:, 2] += np.max(ground.centers[near, 2]) + ground.radius + 0.03
+        out[i], frames[i] = p, (cx, cy, c, s)
+    return out, frames
