@@ -1,6 +1,10 @@
 """mass_net: CORDIS-ANIMA physical models (punctual masses and interaction links) in JAX."""
 
-from mass_net import (
+from mass_net import portable
+
+portable.use_portable_math()  # the IEEE 1/sqrt, the same bits on every CPU (before JAX starts: mass_net.portable)
+
+from mass_net import (  # noqa: E402 (after the XLA flag)
     contact_grid,
     contacts,
     drive,
@@ -22,10 +26,10 @@ from mass_net import (
     vectors,
     vehicles,
 )
-from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet
-from mass_net.law_table import LAWS
-from mass_net.network import Network, NetworkBuilder, Params, Topology
-from mass_net.stability import StabilityReport
+from mass_net.integrate import State, Trajectory, Verlet, batch_rollout, rollout, verlet  # noqa: E402
+from mass_net.law_table import LAWS  # noqa: E402
+from mass_net.network import Network, NetworkBuilder, Params, Topology  # noqa: E402
+from mass_net.stability import StabilityReport  # noqa: E402
 
 __all__ = [
     "LAWS",

@@ -18,9 +18,9 @@ that order, with the overflow test. Each rollout is computed alone, 16
 rollouts to a vector, the last block padded: a rollout's result does not
 depend on its batch (bitwise). It rounds nearly as XLA CPU's program does:
 FMAs where the compiler contracts multiply-adds (``mass_net/kernels/contact.cc``
-asks GCC for it; LLVM contracts them in XLA's program), but ``1/sqrtf`` for
-XLA's ``rsqrt`` (its hardware estimate, a scalar intrinsic in C, kept the law's
-loop scalar: 0.6x the speed). After 1,000 steps on hills the contacts' chaos
+asks GCC for it; LLVM contracts them in XLA's program), and ``1/sqrtf`` for
+XLA's ``rsqrt`` (the IEEE ``1 / sqrt`` that :mod:`mass_net.portable` asks XLA
+for). After 1,000 steps on hills the contacts' chaos
 amplifies rounding differences to about 3e-4 (XLA float32 and float64 part by
 4e-4 there).
 
@@ -28,8 +28,8 @@ amplifies rounding differences to about 3e-4 (XLA float32 and float64 part by
 (the planar train's contact: its hull balls against the channel's border
 balls and the rocks) runs its exact buttress law through the custom call of
 ``mass_net/kernels/obstacles.cc`` (:func:`obstacle_forces`), which rounds as
-XLA CPU's program does (the hardware ``rsqrt`` estimate and one Newton step,
-FMAs where LLVM contracts them): on an x86 CPU with AVX2 and FMA its forces
+XLA CPU's program does (the IEEE ``1 / sqrt`` for ``rsqrt``, FMAs where LLVM
+contracts them): on an x86 CPU with AVX2 and FMA its forces
 are XLA's to the bit.
 
 **Building.** The kernels, every ``mass_net/kernels/*.cc`` (one XLA FFI handler

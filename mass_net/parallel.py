@@ -33,7 +33,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["LANES", "batch_sharding", "over_batch", "padded_batch", "shard_batch", "use_host_cores"]
+__all__ = [
+    "LANES",
+    "backends_started",
+    "batch_sharding",
+    "over_batch",
+    "padded_batch",
+    "shard_batch",
+    "use_host_cores",
+]
 
 _FLAG = "--xla_force_host_platform_device_count"
 
@@ -61,7 +69,7 @@ def use_host_cores(count: int | None = None) -> int:
     the devices JAX already has. Returns the number of devices that will be used.
     """
     count = count or os.cpu_count() or 1
-    if _backends_started():
+    if backends_started():
         return len(jax.devices())
     flags = os.environ.get("XLA_FLAGS", "")
     if _FLAG not in flags:
@@ -72,7 +80,7 @@ def use_host_cores(count: int | None = None) -> int:
     return count
 
 
-def _backends_started() -> bool:
+def backends_started() -> bool:
     """Whether JAX has started its backends (after which ``XLA_FLAGS`` no longer takes effect).
 
     The one use of a JAX internal in physplan: no public API tells this without

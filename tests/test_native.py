@@ -1,14 +1,14 @@
 """The native contact kernel (mass_net.native) against the XLA path it replaces.
 
-rover6 towed on small hills (the world of ``benchmarks/bench_terrain.py``, 48 x 48 balls), float32. The
-kernel and the XLA program differ by rounding only (the kernel uses XLA's rsqrt and contracts FMAs as GCC
-chooses, XLA's program as LLVM does: most, not all, alike), so the tolerances are float32's: forces within
-1e-5 of their scale for one step from the same states, positions within 1e-5 relative after 100 steps (on
-this AVX2 machine the kernel's forces are within 6e-8 of XLA's and these positions XLA's to the bit). Longer
-rollouts on the hills part further by the contacts' amplification of rounding (about 3e-4 after 1,000 steps;
-XLA float32 and float64 part by 4e-4), as two programs that round differently do: the 1,000-step test runs on
-a plane of small balls, where the motion is not chaotic (see its docstring). A rollout's bits do not depend on
-its batch.
+rover6 towed on small hills (the world of ``benchmarks/bench_terrain.py``, 48 x 48 balls), float32. The kernel
+and the XLA program differ by rounding only (both compute rsqrt as the IEEE 1/sqrt, mass_net.portable; the
+kernel contracts FMAs as GCC chooses, XLA's program as LLVM does: most, not all, alike), so the tolerances are
+float32's: forces within 1e-5 of their scale for one step from the same states, positions within 1e-5 relative
+after 100 steps (on this AVX2 machine the kernel's forces are within 6e-8 of XLA's and these positions XLA's to
+the bit). Longer rollouts on the hills part further by the contacts' amplification of rounding (about 3e-4 after
+1,000 steps; XLA float32 and float64 part by 4e-4), as two programs that round differently do: the 1,000-step
+test runs on a plane of small balls, where the motion is not chaotic (see its docstring). A rollout's bits do
+not depend on its batch.
 """
 
 from __future__ import annotations

@@ -2,14 +2,14 @@
 
 The train of ``examples/corridor_train.toml``, float32, its hull balls pressed on the channel's lower wall (the
 border balls) by a constant pull on its lead cart, forwards and towards the wall: it slides about 1 m along the
-wall in the 1,000 steps, every rollout touching it throughout. That motion is not chaotic: XLA float32 and float64
-part by 3e-6 there (relative, after 1,000 steps), where the train driven into the inner rock and the walls from
-poses about the corner parts by 5e-4 (a test of chaos, not of the kernel). The kernel rounds as XLA CPU's
-program of the buttress law does (the hardware ``rsqrt`` estimate and one Newton step, FMAs where LLVM contracts
-them; see ``mass_net/kernels/obstacles.cc``), so on an x86 CPU with AVX2 and FMA its forces and the positions
-after 1,000 steps are XLA's to the bit (in both cases); the tolerances (1e-5 of the forces' scale, 1e-5 relative
-on the positions) are float32's, for the machines where the kernel's scalar code runs. A rollout's forces do not
-depend on its batch (bitwise).
+wall in the 1,000 steps, every rollout touching it throughout. That motion is not chaotic: XLA float32 and
+float64 part by 3e-6 there (relative, after 1,000 steps), where the train driven into the inner rock and the
+walls from poses about the corner parts by 5e-4 (a test of chaos, not of the kernel). The kernel rounds as XLA
+CPU's program of the buttress law does (``rsqrt`` as the IEEE 1/sqrt, which :mod:`mass_net.portable` asks XLA
+for, FMAs where LLVM contracts them; see ``mass_net/kernels/obstacles.cc``), so on an x86 CPU with AVX2 and FMA
+its forces and the positions after 1,000 steps are XLA's to the bit (in both cases); the tolerances (1e-5 of the
+forces' scale, 1e-5 relative on the positions) are float32's, for the machines where the kernel's scalar code
+runs. A rollout's forces do not depend on its batch (bitwise).
 """
 
 from __future__ import annotations

@@ -11,8 +11,7 @@
 #include <cstring>
 
 // Contract multiply-adds into FMAs as XLA CPU's program does (LLVM contracts across expressions; GCC's choices
-// agree with most of its). XLA's rsqrt (the hardware estimate and a Newton step) is not copied: as a scalar
-// intrinsic it kept the law's loop scalar, and the kernel ran at 0.6x XLA's program (1/sqrtf vectorises).
+// agree with most of its). XLA's rsqrt is the IEEE 1/sqrt (mass_net.portable), as 1/sqrtf here (it vectorises).
 #if defined(__clang__)
 #pragma clang fp contract(fast)
 #else

@@ -9,10 +9,10 @@
 // of a rollout does not depend on the batch it is in. Layout as the kernel's: component first, batch innermost.
 //
 // Rounding as XLA CPU's program of the law (jaxlib 0.10, x86 with AVX2 and FMA; read from its object code):
-// lax.rsqrt is the hardware estimate (vrsqrtps) and one Newton step, y + (-y/2)(x y y - 1), with two FMAs; the
-// products that LLVM contracts into FMAs are contracted here in the same places (fmaf), the others rounded. On
-// such a machine the kernel's forces are XLA's to the bit; elsewhere (no AVX2/FMA) the scalar code below uses
-// 1/sqrt and the same FMAs, and differs from XLA by rounding.
+// lax.rsqrt is the IEEE 1 / sqrt(x) (mass_net.portable turns XLA's hardware estimate off: its bits differ between
+// CPU models); the products that LLVM contracts into FMAs are contracted here in the same places (fmaf), the
+// others rounded. On such a machine the kernel's forces are XLA's to the bit; elsewhere (no AVX2/FMA) the scalar
+// code below uses the same 1/sqrt and FMAs, and differs from XLA where XLA contracts otherwise.
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -35,22 +35,8 @@ struct Law {
 };
 
 #ifdef PHYSPLAN_OBSTACLES_AVX2
-// lax.rsqrt as XLA CPU emits it: the estimate, one Newton step; the estimate itself at +0, +inf and subnormals.
-inline __m256 XlaRsqrt(__m256 x) {
-  const __m256 y = _mm256_rsqrt_ps(x);
-  const __m256 t = _mm256_mul_ps(x, y);
-  const __m256 h = _mm256_mul_ps(y, _mm256_set1_ps(-0.5f));
-  const __m256 e = _mm256_fmsub_ps(t, y, _mm256_set1_ps(1.0f));
-  const __m256 r = _mm256_fmadd_ps(h, e, y);
-  const __m256i bits = _mm256_castps_si256(x);
-  const __m256i zero = _mm256_cmpeq_epi32(bits, _mm256_setzero_si256());
-  const __m256i inf = _mm256_cmpeq_epi32(bits, _mm256_set1_epi32(0x7f800000));
-  const __m256i sub = _mm256_cmpeq_epi32(_mm256_min_epu32(_mm256_sub_epi32(bits, _mm256_set1_epi32(1)),
-                                                          _mm256_set1_epi32(0x007ffffe)),
-                                         _mm256_sub_epi32(bits, _mm256_set1_epi32(1)));  // 0 < bits < 2^23
-  const __m256 keep = _mm256_castsi256_ps(_mm256_or_si256(_mm256_or_si256(zero, inf), sub));
-  return _mm256_blendv_ps(r, y, keep);
-}
+// lax.rsqrt as XLA CPU computes it with its platform-dependent math off (mass_net.portable): 1 / sqrt(x), IEEE.
+inline __m256 XlaRsqrt(__m256 x) { return _mm256_div_ps(_mm256_set1_ps(1.0f), _mm256_sqrt_ps(x)); }
 
 // XLA's maximum(a, 0): NaN propagates.
 inline __m256 Relu(__m256 a) {
