@@ -146,6 +146,17 @@ class Verlet:
         other.force_hook = hook
         return other
 
+    def with_drag(self, drag) -> Verlet:
+        """This integrator with another medium drag (N*s/m per mass; same time step, hooks and options).
+
+        Drag does not enter the stability check (:meth:`check`), so this one's report is the original's.
+        """
+        if not drag >= 0:
+            raise ValueError(f"drag must be non-negative, got {drag!r}")
+        other = copy.copy(self)
+        other.drag = float(drag)
+        return other
+
     def remat_for(self, x) -> bool:
         """Whether a gradient recomputes each step's forces, for kernel positions ``x``."""
         if self.remat_step != "auto":

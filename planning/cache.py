@@ -35,14 +35,75 @@ import enum
 import functools
 import hashlib
 import os
+import re
 import shutil
+from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 
-__all__ = ["DEFAULT_MAX_BYTES", "MAX_EXPORTS", "clear", "default_dir", "enable", "exported", "info", "key_text"]
+__all__ = [
+    "DEFAULT_MAX_BYTES",
+    "MAX_EXPORTS",
+    "Programs",
+    "clear",
+    "default_dir",
+    "enable",
+    "exported",
+    "info",
+    "key_text",
+    "program_digest",
+]
 
 DEFAULT_MAX_BYTES = 2 * 2**30
 """The cache folder's size cap (bytes): JAX drops the least recently used entries beyond it."""
+
+_LOCATION = re.compile(r"^#loc.*$|\s*loc\(#loc\d*\)|\s*loc\([^()]*\)", re.M)
+
+
+def program_digest(module_text: str) -> str:
+    """A digest of a lowered program's text (StableHLO) without its source locations.
+
+    The locations hold the call site (another caller, other text); without
+    them, two traces of one computation with the same shapes, whatever their
+    numbers (arguments, not constants), have one digest: the key under which
+    the evaluator and the world's settling share a compiled program.
+    """
+    return hashlib.sha256(_LOCATION.sub("", module_text).encode()).hexdigest()
+
+
+class Programs:
+    """The ``limit`` most recently used compiled programs of this process, by key (least recent dropped first).
+
+    The in-memory companion of the persistent cache: the evaluator keeps its
+    rollout programs here and the world its settling programs, each keyed by
+    :func:`program_digest` (and the evaluator's by world identity too).
+    """
+
+    def __init__(self, limit: int):
+        if limit < 1:
+            raise ValueError(f"limit must be at least 1, got {limit!r}")
+        self.limit = int(limit)
+        self._held = OrderedDict()
+
+    def get(self, key):
+        """The program under ``key`` (now the most recently used), or ``None``."""
+        program = self._held.get(key)
+        if program is not None:
+            self._held.move_to_end(key)
+        return program
+
+    def put(self, key, program) -> None:
+        """Hold ``program`` under ``key``, dropping the least recently used beyond the limit."""
+        self._held[key] = program
+        self._held.move_to_end(key)
+        while len(self._held) > self.limit:
+            self._held.popitem(last=False)
+
+    def clear(self) -> None:
+        self._held.clear()
+
+    def __len__(self) -> int:
+        return len(self._held)
 
 
 def default_dir() -> Path:

@@ -14,9 +14,6 @@ files, the progress bar and resuming on top.
 
 from __future__ import annotations
 
-import collections
-import hashlib
-import re
 import time
 
 import jax
@@ -264,16 +261,8 @@ def _run(world, params, start, placements, variation, heights, n_samples, record
     return run(params, start, placements, variation, heights)
 
 
-_PROGRAMS = collections.OrderedDict()  # (world identity, inputs' shapes, options) -> program, least recent first
-_BY_TEXT = collections.OrderedDict()  # digest of the lowered program -> compiled program, least recent first
-_MAX_PROGRAMS = 16
-
-
-def _remember(cache, key, program):
-    cache[key] = program
-    cache.move_to_end(key)
-    while len(cache) > _MAX_PROGRAMS:
-        cache.popitem(last=False)
+_PROGRAMS = cache.Programs(16)  # (world identity, inputs' shapes, options) -> program
+_BY_TEXT = cache.Programs(16)  # digest of the lowered program -> compiled program
 
 
 def clear_programs() -> None:
@@ -301,14 +290,6 @@ def _export(world, tree, leaves, n_samples, record_every, relief_grid, hooks=Fal
     return native.export(rollout_program, *leaves)
 
 
-_LOCATION = re.compile(r"^#loc.*$|\s*loc\(#loc\d*\)|\s*loc\([^()]*\)", re.M)
-
-
-def _without_locations(module_text: str) -> str:
-    """A program's text without its source locations (which hold the call site: another caller, other text)."""
-    return _LOCATION.sub("", module_text)
-
-
 def compiled_run(world, args, n_samples, record_every, relief_grid, hooks=False):
     """The compiled rollout program for ``args`` (world parameters, starts, placements, coefficients, reliefs),
     and its compile time; ``hooks``: the program also returns the final hooks' state (last).
@@ -329,16 +310,16 @@ def compiled_run(world, args, n_samples, record_every, relief_grid, hooks=False)
     # keyed by the world's identity, not the world: a cache entry holds no terrain, grids or start (a mission's
     # sixteen map worlds held 20 GB through the keys), and a compiled program holds none either (arguments)
     key = (world.identity(), tree, shapes, n_samples, record_every, relief_grid, hooks)
-    if key in _PROGRAMS:
-        _PROGRAMS.move_to_end(key)
-        return _PROGRAMS[key], 0.0
+    program = _PROGRAMS.get(key)
+    if program is not None:
+        return program, 0.0
     t0 = time.perf_counter()
     options = (n_samples, record_every, relief_grid, parallel.LANES) + (("hooks",) if hooks else ())
     text_key = repr((world.fingerprint(), str(tree), shapes, *options))
     exported = cache.exported(
         text_key, lambda: _export(world, tree, leaves, n_samples, record_every, relief_grid, hooks)
     )
-    digest = hashlib.sha256(_without_locations(exported.mlir_module()).encode()).hexdigest()
+    digest = cache.program_digest(exported.mlir_module())
     program = _BY_TEXT.get(digest)
     if program is None:
 
@@ -346,8 +327,8 @@ def compiled_run(world, args, n_samples, record_every, relief_grid, hooks=False)
             return exported.call(*flat)
 
         program = _Program(jax.jit(rollout_program).lower(*leaves).compile())
-    _remember(_BY_TEXT, digest, program)
-    _remember(_PROGRAMS, key, program)
+    _BY_TEXT.put(digest, program)
+    _PROGRAMS.put(key, program)
     return program, time.perf_counter() - t0
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from mass_net import NetworkBuilder, contacts, drive, integrate, memory, soil_contact, stability, vehicles
 from mass_net.pytree import pytree_dataclass
-from planning import frame
+from planning import frame, settling
 from planning.ground import make_terrain, rock_balls
 from planning.obstacles import GeneralizedObstacles, border_balls, polyline_distance_np
 from planning.targets import TargetLaw
@@ -535,10 +535,7 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         report = integ.check(net.params)
     except ValueError as err:
         raise WorldError("sim.dt", str(err)) from None
-    x0 = np.asarray(net.positions, np.float64)
-    if dim == 3 and settle and scenario.sim.settle > 0:
-        x0 = _settle(net, integ, x0, scenario.sim, kwargs)
-    return World(
+    world = World(
         scenario=scenario,
         dim=dim,
         net=net,
@@ -548,7 +545,7 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         obstacles=obstacles,
         targets=law,
         integ=integ,
-        start=x0,
+        start=np.asarray(net.positions, np.float64),
         report=report,
         hull=hull,
         hull_radii=radii[hull],
@@ -556,6 +553,9 @@ def build_world(scenario, *, smooth=False, settle=True, memory_budget=None) -> W
         memory_budget=budget,
         origin=origin,
     )
+    if dim == 3 and settle and scenario.sim.settle > 0:
+        world = dataclasses.replace(world, start=settling.settled_start(world))
+    return world
 
 
 def _wheel_drive(scenario, vehicle, net, smooth):
@@ -587,22 +587,3 @@ def _wheel_drive(scenario, vehicle, net, smooth):
         )
     except ValueError as err:
         raise WorldError("vehicle.drive", str(err)) from None
-
-
-def _settle(net, integ, x0, sim, kwargs):
-    """Settle the vehicle onto the terrain with no target, under a medium drag that keeps it from rolling away.
-
-    The drag ``c = m_min / (4 dt)`` uses a quarter of the per-sample stability
-    margin of the lightest mass; a vehicle on a slope then creeps at
-    ``m g sin(theta) / (n c)``, a few cm/s, instead of rolling freely.
-    """
-    m_min = float(np.min(np.asarray(net.params.mass)[~net.topology.fixed]))
-    drag = max(sim.drag, m_min / (4.0 * sim.dt))
-    settler = integrate.verlet(net.topology, sim.dt, drag=drag, **kwargs)
-    steps = max(1, int(round(sim.settle / sim.dt)))
-    state = settler.init(jnp.asarray(x0, net.params.mass.dtype))
-    final, _ = integrate.rollout(settler, state, net.params, steps)
-    x = np.asarray(final.position, np.float64)
-    if bool(final.diverged) or not np.all(np.isfinite(x)):
-        raise WorldError("sim.settle", "the vehicle diverged while settling onto the terrain")
-    return x

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mass_net import vehicles
-from planning import evaluate, scenario
+from planning import evaluate, scenario, settling
 from planning.ensemble import Ensemble
 from planning.evaluate import Evaluator
 from planning.world import build_world
@@ -124,3 +124,34 @@ def test_parameters_that_vary_per_rollout_do_not_recompile(traces):
         verdicts.append(Evaluator(world, batch_size=8, ensemble=ens).chunk(plans)[0])
     assert traces["n"] == 1
     assert verdicts[0] != verdicts[1]  # the samples really differ
+
+
+def test_3d_worlds_of_other_numbers_share_the_settling_program():
+    # settling takes the world's numbers as arguments (planning.settling.settling_program): a world whose terrain
+    # friction and damping differ compiles no settling program of its own, and settles to its own start
+    hills = scenario.load(EXAMPLES / "hills_rover6.toml")
+    other = dataclasses.replace(hills, terrain=dataclasses.replace(hills.terrain, friction=0.5, damping=450.0))
+    settling.clear_programs()
+    with counting_compiles("settle") as compiles:
+        a = build_world(hills)
+        assert compiles["n"] == 1
+        b = build_world(other)
+        again = build_world(hills)
+        assert compiles["n"] == 1
+    np.testing.assert_array_equal(again.start, a.start)
+    moved = np.abs(b.start - a.start).max()
+    assert 0.0 < moved < 0.05  # the other damping and friction settle it otherwise, by less than 5 cm
+
+
+def test_a_world_of_other_subgoals_settles_with_the_shared_program():
+    # the targets do not act while settling: a world with one more subgoal shares the settling program, and
+    # the program's arguments (not its text alone, which leaves out what it does not read) key it
+    hills = scenario.load(EXAMPLES / "hills_rover6.toml")
+    goals = hills.subgoals
+    more = dataclasses.replace(hills, subgoals=(*goals[:-1], dataclasses.replace(goals[-1]), goals[-1]))
+    settling.clear_programs()
+    with counting_compiles("settle") as compiles:
+        a, b = build_world(hills), build_world(more)
+        assert compiles["n"] == 1
+    assert b.targets.n_subgoals == a.targets.n_subgoals + 1
+    np.testing.assert_array_equal(b.start, a.start)
