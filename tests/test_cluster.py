@@ -91,13 +91,18 @@ def test_resume_continues_a_cluster_run(cluster, short, monkeypatch):
 
     def interrupted(self, placements, start=0):
         # stop after 3 chunks, once the first has come back too: chunks complete in any order, and until
-        # the first is back there is no in-order prefix to keep (the file is first written with one)
+        # the first is back there is no in-order prefix to keep (the file is first written with one). The last
+        # chunk is held back, so the run stops short even when the first chunk comes back last (a loaded machine)
+        held = list(range(start, len(placements), self.evaluator.batch_size))[-1]
         seen = set()
         for result in real(self, placements, start):
-            if len(seen) >= 3 and 0 in seen:
-                raise KeyboardInterrupt
+            if result.lo == held:
+                continue
             seen.add(result.lo)
             yield result
+            if len(seen) >= 3 and 0 in seen:
+                break
+        raise KeyboardInterrupt
 
     monkeypatch.setattr(cluster_lib.ClusterRun, "chunks", interrupted)
     out = folder / "resumed.json"
