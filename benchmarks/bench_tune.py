@@ -2,7 +2,7 @@
 
     python benchmarks/bench_tune.py --json [--seeds 5] [--iters 8] [--starts 8 | --sizes adam=1,2,4 cem=8]
     python benchmarks/bench_tune.py suite [--starts 24] [--seeds 3] [--budget 128] [--methods adam,cem] [--out F]
-    python benchmarks/bench_tune.py suite --summarize F
+    python benchmarks/bench_tune.py suite --summarize F [F ...] [--compare A,B]
 
 ``suite`` is the tuning suite (:mod:`tune_suite`): failing starts drawn from
 the corridor, its S-bend variant and the rover on the hills, every method at
@@ -275,10 +275,15 @@ def suite_main(argv):
     parser.add_argument("--first-start", type=int, default=0, help="skip the starts before this index")
     parser.add_argument("--out", type=Path, help="append every run line to this file")
     parser.add_argument("--spread", help="m, a sweep: every case at each of these spreads (comma-separated)")
-    parser.add_argument("--summarize", type=Path, help="print the summary of a file of run lines and stop")
+    parser.add_argument(
+        "--summarize", type=Path, nargs="+", help="print the summary of files of run lines (together) and stop"
+    )
+    parser.add_argument("--compare", help="A,B: with --summarize, also the two methods paired by run (sign test)")
     args = parser.parse_args(argv)
+    if args.compare is not None and (args.summarize is None or len(args.compare.split(",")) != 2):
+        parser.error("--compare takes two methods, A,B, and goes with --summarize")
     if args.summarize is not None:
-        lines = [json.loads(t) for t in args.summarize.read_text().splitlines() if t.strip()]
+        lines = [json.loads(t) for f in args.summarize for t in f.read_text().splitlines() if t.strip()]
     else:
         lines = []
 
@@ -303,6 +308,11 @@ def suite_main(argv):
         )
     for line in tune_suite.summarize(lines):
         print(json.dumps(line), flush=True)
+    if args.compare is not None:
+        try:
+            print(json.dumps(tune_suite.paired(lines, *args.compare.split(","))), flush=True)
+        except ValueError as err:
+            parser.exit(2, f"bench_tune.py suite --compare: {err}\n")
 
 
 def main():

@@ -251,3 +251,50 @@ def summarize(lines):
 
 def _or_inf(value):
     return math.inf if value is None else value
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """The exact two-sided sign test's p-value of ``wins`` against ``losses`` discordant pairs (ties dropped)."""
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(wins, losses) + 1)) / 2**n
+    return min(1.0, 2.0 * tail)
+
+
+def paired(lines, a: str, b: str):
+    """Methods ``a`` and ``b`` paired by run (scenario, start, seed, budget): who reached a stable success.
+
+    One ``{"case": "paired", ...}`` line: the pairs both methods ran, how many
+    both, only ``a``, only ``b`` and neither solved, and the sign test of the
+    discordant pairs (the starts differ in difficulty far more than the
+    methods do, so only pairs that one method solved and the other did not
+    weigh). Two runs of one method on one key (files of two machines, say)
+    are refused: pass the files of one run each.
+    """
+
+    def solved(method):
+        out = {}
+        for r in lines:
+            if r.get("case") != "run" or r["method"] != method:
+                continue
+            key = (r["scenario"], r["start"], r["seed"], r["budget"])
+            if key in out:
+                raise ValueError(f"{method} ran {key} twice: give one file per run of it")
+            out[key] = r["rollouts_stable"] is not None
+        return out
+
+    sa, sb = solved(a), solved(b)
+    keys = sa.keys() & sb.keys()
+    only_a = sum(sa[k] and not sb[k] for k in keys)
+    only_b = sum(sb[k] and not sa[k] for k in keys)
+    return {
+        "case": "paired",
+        "methods": [a, b],
+        "pairs": len(keys),
+        "both": sum(sa[k] and sb[k] for k in keys),
+        f"{a}_only": only_a,
+        f"{b}_only": only_b,
+        "neither": sum(not (sa[k] or sb[k]) for k in keys),
+        "sign_test_p": sign_test(only_a, only_b),
+    }

@@ -9,6 +9,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from planning import scenario
 from planning.tune import Objective
@@ -152,3 +153,27 @@ def test_seeded_mini_suite_reproduces_its_rollout_counts():
     assert all(line["rollouts"] == 16 and line["rollouts_first"] is None for line in runs[0])
     (summary,) = tune_suite.summarize(runs[0])
     assert summary["starts"] == 3 and summary["solved_fraction"] == 0.0 and summary["median_rollouts_stable"] is None
+
+
+def test_paired_comparison_counts_discordant_runs_and_its_sign_test_is_the_binomial_tail():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import tune_suite
+
+    # closed forms: 3 against 1 discordant pairs, p = 2 (C(4,0) + C(4,1)) / 2^4 = 0.625; 10 against 0, 2 / 2^10
+    assert tune_suite.sign_test(3, 1) == tune_suite.sign_test(1, 3) == 0.625
+    assert tune_suite.sign_test(10, 0) == 2.0 / 1024 and tune_suite.sign_test(0, 0) == 1.0
+    assert tune_suite.sign_test(2, 2) == 1.0  # the tail holds the middle term: capped at 1
+
+    def run(method, start, seed, solved):
+        return {"case": "run", "method": method, "scenario": "s", "start": start, "seed": seed, "budget": 64,
+                "rollouts_stable": 32 if solved else None}  # fmt: skip
+
+    a = [True, True, False, True, False]
+    b = [True, False, False, False, True]
+    lines = [run("a", i, 0, x) for i, x in enumerate(a)] + [run("b", i, 0, x) for i, x in enumerate(b)]
+    lines.append(run("b", 9, 0, True))  # a run only b made: not a pair
+    out = tune_suite.paired(lines, "a", "b")
+    assert (out["pairs"], out["both"], out["a_only"], out["b_only"], out["neither"]) == (5, 1, 2, 1, 1)
+    assert out["sign_test_p"] == 1.0  # 2 against 1: p = 2 (1 + 3) / 8, capped
+    with pytest.raises(ValueError, match="twice"):
+        tune_suite.paired([*lines, run("a", 0, 0, False)], "a", "b")
