@@ -433,7 +433,9 @@ def tune(
         step = lr if method == "gcem" else None
         methods.cem(objective, tracker, base.copy(), np.full(base.shape, spread), iters, rng, step=step)
     else:  # hybrid
-        n_cem = max(1, iters // 3)
+        # a third of the iterations the run will make (the budget may end it long before ``iters``; CEM and adam
+        # iterates cost 2 x starts rollouts each, the objective's and the judge's)
+        n_cem = max(1, tracker.planned_iters(iters, 2 * starts) // 3)
         mean, std, elites = methods.cem(objective, tracker, base.copy(), np.full(base.shape, spread), n_cem, rng)
         seeds = np.concatenate([elites, mean[None] + std[None] * rng.standard_normal((starts, *base.shape))])[:starts]
         seeds[0] = tracker.best[3]

@@ -23,8 +23,9 @@ Methods (the scenario format's ``[tune] method``):
   exceeds ``1e6``, is rejected (the start keeps its placement) and counted;
 * ``random``: random search around the initial placement;
 * ``cem``: the cross-entropy method (a Gaussian refit to the best 20 %);
-* ``hybrid``: CEM for the first third of the iterations, then adam from the
-  best placements found;
+* ``hybrid``: CEM for the first third of the iterations (of those the budget
+  allows, :meth:`Tracker.planned_iters`), then adam from the best placements
+  found;
 * ``smooth``: adam on the randomized smoothing of the loss, ``E[J(p + s xi)]``,
   its gradient the mean of the gradients at ``SMOOTH_SAMPLES`` jittered
   placements (:func:`smoothed_value_and_grad`); the jitters are drawn once and

@@ -177,3 +177,26 @@ def test_paired_comparison_counts_discordant_runs_and_its_sign_test_is_the_binom
     assert out["sign_test_p"] == 1.0  # 2 against 1: p = 2 (1 + 3) / 8, capped
     with pytest.raises(ValueError, match="twice"):
         tune_suite.paired([*lines, run("a", 0, 0, False)], "a", "b")
+
+
+def test_hybrid_hands_over_to_adam_after_a_third_of_the_iterations_the_budget_allows(monkeypatch):
+    # the suite asks for 10,000 iterations under a budget: a third of the 10,000 had kept hybrid in CEM for the
+    # whole run (in the suite it solved exactly CEM's runs, 0 discordant of 69). Here, at 2 samples, a CEM iterate
+    # costs 2 + 2 judged rollouts and an adam one 2 gradients + 2 judged: a budget of 16 allows 4, a third is 1
+    from planning import tune_methods
+    from planning.tune import tune
+
+    calls = []
+    real = tune_methods.adam
+
+    def spy(objective, tracker, placements, iters, lr, clip, first_iter=0):
+        calls.append((first_iter, tracker.rollouts))
+        return real(objective, tracker, placements, iters, lr, clip, first_iter=first_iter)
+
+    monkeypatch.setattr(tune_methods, "adam", spy)
+    scn = scenario.load(EXAMPLES / "corridor_train.toml")
+    scn = dataclasses.replace(scn, sim=dataclasses.replace(scn.sim, duration=0.5))  # too short to succeed
+    res = tune(scn, method="hybrid", starts=2, iters=10_000, seed=0, max_rollouts=16)
+    assert calls == [(1, 4)]  # adam from the second iterate, after CEM's 4 rollouts
+    # 4 + 3 x 4 rollouts spend the budget; the next iterate is judged (2 more) and the run stops there
+    assert res.rollouts == 18 and res.iters == 5
