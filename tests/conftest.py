@@ -1,5 +1,7 @@
+import json
 import os
 import tempfile
+import time
 
 # Two host devices, so that batched rollouts are also tested sharded over
 # devices (set before JAX starts its backend).
@@ -31,6 +33,39 @@ if any(Path(p).resolve() == ROOT for p in os.environ.get("PYTHONPATH", "").split
 # (a world's settling, an evaluator's rollout) is loaded by the next that builds the same, in either worker. The
 # tests that count compiles or traces turn it off around what they count (tests/test_compile_counts.py).
 cache.enable()
+
+
+# Where the suite's time goes: with PHYSPLAN_TEST_COMPILE_LOG=FOLDER, every test's wall and CPU seconds and the
+# tracing, lowering and XLA compiling seconds of this process in it (jax.monitoring's events; the subprocesses a
+# test starts are not seen) are appended to FOLDER/<xdist worker>.jsonl, one JSON line a test.
+_COMPILE_LOG = os.environ.get("PHYSPLAN_TEST_COMPILE_LOG")
+_COMPILE_EVENTS = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace_s",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+    "/jax/core/compile/backend_compile_duration": "compile_s",
+}
+_spent = dict.fromkeys(_COMPILE_EVENTS.values(), 0.0)
+
+
+def _count_compile_time(event, duration, **_):
+    key = _COMPILE_EVENTS.get(event)
+    if key is not None:
+        _spent[key] += duration
+
+
+if _COMPILE_LOG:
+    jax.monitoring.register_event_duration_secs_listener(_count_compile_time)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        before, wall, cpu = dict(_spent), time.perf_counter(), time.process_time()
+        yield
+        line = {"test": item.nodeid, "wall_s": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu}
+        line.update({k: _spent[k] - before[k] for k in _spent})
+        folder = Path(_COMPILE_LOG)
+        folder.mkdir(parents=True, exist_ok=True)
+        with open(folder / f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}.jsonl", "a") as f:
+            f.write(json.dumps(line) + "\n")
 
 
 @pytest.fixture
