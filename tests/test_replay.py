@@ -263,7 +263,9 @@ def browse(folder, until, *, screenshot=None):
                 args=["--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
             )
             page = browser.new_page(viewport={"width": 960, "height": 640})
-            page.set_default_timeout(30_000)
+            # software WebGL on a loaded machine (load 7 on 2 cores) drew frames slowly enough that waiting
+            # for the canvas to be stable for its screenshot ran past 30 s; a quiet machine needs a few seconds
+            page.set_default_timeout(120_000)
             page.on("console", lambda m: (errors if m.type == "error" else logs).append(m.text))
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(f"http://127.0.0.1:{server.server_address[1]}/")
