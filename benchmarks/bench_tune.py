@@ -276,7 +276,10 @@ def suite_main(argv):
     parser.add_argument("--out", type=Path, help="append every run line to this file")
     parser.add_argument("--spread", help="m, a sweep: every case at each of these spreads (comma-separated)")
     parser.add_argument(
-        "--summarize", type=Path, nargs="+", help="print the summary of files of run lines (together) and stop"
+        "--summarize",
+        type=Path,
+        nargs="+",
+        help="print the summary of files of run lines (together; a run made again counts once, the first file's)",
     )
     parser.add_argument("--compare", help="A,B: with --summarize, also the two methods paired by run (sign test)")
     args = parser.parse_args(argv)
@@ -284,6 +287,13 @@ def suite_main(argv):
         parser.error("--compare takes two methods, A,B, and goes with --summarize")
     if args.summarize is not None:
         lines = [json.loads(t) for f in args.summarize for t in f.read_text().splitlines() if t.strip()]
+        lines, dropped = tune_suite.one_run_per_key(lines)
+        if dropped:
+            print(
+                f"bench_tune.py suite --summarize: {dropped} runs made again (a method, scenario, start, seed and "
+                "budget already read): each one's first, in the order of the files given, is kept",
+                file=sys.stderr,
+            )
     else:
         lines = []
 

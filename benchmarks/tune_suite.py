@@ -262,6 +262,26 @@ def sign_test(wins: int, losses: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
+def run_key(line):
+    """The key of a run line: ``(method, scenario, start, seed, budget, spread)``."""
+    return line["method"], line["scenario"], line["start"], line["seed"], line["budget"], line.get("spread")
+
+
+def one_run_per_key(lines):
+    """The run lines of ``lines`` with one run per :func:`run_key`, the first kept; and how many were dropped.
+
+    Files of one run made on two machines (adam's and CEM's seed 0 on an Intel
+    Xeon, then an AMD EPYC, which round otherwise) hold a key twice; read in
+    the order given, the first file's run stands, so that a summary counts
+    each run once and :func:`paired` can pair them.
+    """
+    once = {}
+    runs = [line for line in lines if line.get("case") == "run"]
+    for line in runs:
+        once.setdefault(run_key(line), line)
+    return list(once.values()), len(runs) - len(once)
+
+
 def paired(lines, a: str, b: str):
     """Methods ``a`` and ``b`` paired by run (scenario, start, seed, budget): who reached a stable success.
 
@@ -274,14 +294,19 @@ def paired(lines, a: str, b: str):
     """
 
     def solved(method):
-        out = {}
+        out, spread = {}, {}
         for r in lines:
             if r.get("case") != "run" or r["method"] != method:
                 continue
             key = (r["scenario"], r["start"], r["seed"], r["budget"])
+            if key in out and spread[key] != r.get("spread"):
+                raise ValueError(
+                    f"{method} ran {key} at spreads {spread[key]} and {r.get('spread')}: pair one spread "
+                    "(leave a sweep's file out)"
+                )
             if key in out:
                 raise ValueError(f"{method} ran {key} twice: give one file per run of it")
-            out[key] = r["rollouts_stable"] is not None
+            out[key], spread[key] = r["rollouts_stable"] is not None, r.get("spread")
         return out
 
     sa, sb = solved(a), solved(b)

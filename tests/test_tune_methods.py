@@ -166,7 +166,7 @@ def test_paired_comparison_counts_discordant_runs_and_its_sign_test_is_the_binom
 
     def run(method, start, seed, solved):
         return {"case": "run", "method": method, "scenario": "s", "start": start, "seed": seed, "budget": 64,
-                "rollouts_stable": 32 if solved else None}  # fmt: skip
+                "spread": 1.0, "rollouts_stable": 32 if solved else None}  # fmt: skip
 
     a = [True, True, False, True, False]
     b = [True, False, False, False, True]
@@ -175,8 +175,14 @@ def test_paired_comparison_counts_discordant_runs_and_its_sign_test_is_the_binom
     out = tune_suite.paired(lines, "a", "b")
     assert (out["pairs"], out["both"], out["a_only"], out["b_only"], out["neither"]) == (5, 1, 2, 1, 1)
     assert out["sign_test_p"] == 1.0  # 2 against 1: p = 2 (1 + 3) / 8, capped
+    again = run("a", 0, 0, False)  # a run made again (another machine): refused by paired, dropped by the reader
     with pytest.raises(ValueError, match="twice"):
-        tune_suite.paired([*lines, run("a", 0, 0, False)], "a", "b")
+        tune_suite.paired([*lines, again], "a", "b")
+    kept, dropped = tune_suite.one_run_per_key([*lines, again, {"case": "suite"}])
+    assert dropped == 1 and kept == lines  # the first run of a key stands; lines that are not runs are not kept
+    assert tune_suite.paired(kept, "a", "b") == out
+    with pytest.raises(ValueError, match=r"spreads 1\.0 and 0\.5"):  # a sweep's run of a key: not a run made again
+        tune_suite.paired([*lines, {**run("a", 0, 0, False), "spread": 0.5}], "a", "b")
 
 
 def test_hybrid_hands_over_to_adam_after_a_third_of_the_iterations_the_budget_allows(monkeypatch):
