@@ -64,12 +64,13 @@ import time
 import numpy as np
 
 FAIL_SPREAD = 1.0  # m, around the subgoals
-SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "smooth": 2, "horizon": 4, "gcem": 8, "anneal": 4}
+SIZES = {"adam": 4, "cem": 8, "random": 8, "hybrid": 8, "horizon": 4, "gcem": 8, "anneal": 4}
 """Each method's own size (adam's starts, the populations): the best of the single-start benchmark
-(adam 4 passes both corridors, CEM is best at 8); ``smooth`` runs 2 starts of 4 jittered samples."""
+(adam 4 passes both corridors, CEM is best at 8). The committed runs also hold ``smooth`` (2 starts of 4
+jittered samples: adam on the randomized smoothing of the loss, removed from ``physplan tune`` after them)."""
 LEARNING_RATE = 0.3  # m, as in the single-start benchmark
 SPREADS = {**dict.fromkeys(SIZES, 0.05), "cem": 1.0, "gcem": 1.0, "random": 1.0, "hybrid": 1.0}
-"""m: adam's start jitter (and ``smooth``'s smoothing width); the initial spread of the sampling methods."""
+"""m: adam's start jitter (and the gradient methods'); the initial spread of the sampling methods."""
 
 
 def suite_scenarios(root):

@@ -387,10 +387,8 @@ def tune(
       max_rollouts: stop once this many rollouts are spent (checked after each iterate), or ``None``.
       objective: an :class:`Objective` of ``scenario`` to use (and its compiled programs: several runs, or
         :func:`~planning.gradient_diagnostics.gradient_diagnostics` beside them, then compile once), or
-        ``None`` (one is built). Its batch must be ``starts`` (``smooth``: ``starts * SMOOTH_SAMPLES``), its
-        judge's at least ``starts`` (a plan's verdict has the same bits in any chunk: the
-        :class:`~planning.evaluate.Evaluator` pads it; so ``smooth`` at ``starts / SMOOTH_SAMPLES`` starts shares
-        the objective of the other methods at ``starts``);
+        ``None`` (one is built). Its batch must be ``starts``, its judge's at least ``starts`` (a plan's
+        verdict has the same bits in any chunk: the :class:`~planning.evaluate.Evaluator` pads it);
         ``ensemble``, ``min_success_probability`` and ``memory_budget`` are then its own.
     """
     cfg = scenario.tune
@@ -404,27 +402,24 @@ def tune(
         raise ValueError(f"starts and iters must be positive, got {starts} and {iters}")
     rng = np.random.default_rng(seed)
     robust = dict(ensemble=ensemble, ensemble_seed=ensemble_seed, min_success_probability=min_success_probability)
-    samples = methods.SMOOTH_SAMPLES if method == "smooth" else 1
     if objective is None:
-        objective = Objective(scenario, starts * samples, judge_batch=starts, memory_budget=memory_budget, **robust)
-    elif objective.batch != starts * samples or objective.exact.batch_size < starts * objective.n_worlds:
+        objective = Objective(scenario, starts, memory_budget=memory_budget, **robust)
+    elif objective.batch != starts or objective.exact.batch_size < starts * objective.n_worlds:
         raise ValueError(
             f"the objective's batch {objective.batch} (judge {objective.exact.batch_size // objective.n_worlds}) "
-            f"does not fit {method} at {starts} starts (batch {starts * samples}, judge at least {starts})"
+            f"does not fit {method} at {starts} starts (batch {starts}, judge at least {starts})"
         )
     tracker = methods.Tracker(objective, progress, stop_on_success, stop_on_stable, max_rollouts)
     base = scenario.placements if initial is None else np.asarray(initial, np.float64)
     spread, lr, clip = cfg.spread, cfg.learning_rate, cfg.clip
     rejected = 0
-    if method in ("adam", "smooth", "horizon", "anneal"):
+    if method in ("adam", "horizon", "anneal"):
         first = methods.initial_spread(base, starts, spread, rng)
         if method == "adam":
             _, rejected = methods.adam(objective, tracker, first, iters, lr, clip)
         elif method == "anneal":
             width = scenario.targets.switching_width
             _, rejected = methods.annealed_adam(objective, tracker, first, iters, lr, clip, width)
-        elif method == "smooth":
-            _, rejected = methods.smoothed_adam(objective, tracker, first, iters, lr, clip, spread, rng)
         else:
             _, rejected = methods.horizon_adam(objective, tracker, first, iters, lr, clip)
     elif method == "random":

@@ -26,11 +26,6 @@ Methods (the scenario format's ``[tune] method``):
 * ``hybrid``: CEM for the first third of the iterations (of those the budget
   allows, :meth:`Tracker.planned_iters`), then adam from the best placements
   found;
-* ``smooth``: adam on the randomized smoothing of the loss, ``E[J(p + s xi)]``,
-  its gradient the mean of the gradients at ``SMOOTH_SAMPLES`` jittered
-  placements (:func:`smoothed_value_and_grad`); the jitters are drawn once and
-  kept for the whole run (common random numbers), so successive iterates see
-  one smoothed landscape;
 * ``horizon``: adam on a growing horizon (:meth:`~planning.tune.Objective.value_and_grad`
   with a window): the first iterates see the first ``1 / n_subgoals`` of the
   duration and tune only the targets active in it, the horizon then grows to
@@ -46,6 +41,12 @@ Methods (the scenario format's ``[tune] method``):
   loss's 20 cm roughness and are not annealed;
 * ``gcem``: CEM whose elites take one normalised gradient step (of
   ``learning_rate``) before the Gaussian is refit to them.
+
+Randomized smoothing, ``E[J(p + s xi)]`` over jitters drawn once (common random numbers), is
+:func:`smoothed_value_and_grad`; :mod:`planning.gradient_diagnostics` measures with it. Adam on the
+smoothed loss (4 jitters a start) was a method until the tuning suite showed it worse than plain adam
+(solved 38 % of 72 runs against adam's 58 %; 4 runs it alone solved against 19 adam alone did, sign test
+p = 0.003): it was removed, the smoothing kept.
 """
 
 from __future__ import annotations
@@ -59,7 +60,6 @@ import optax
 __all__ = [
     "ANNEAL_END",
     "ANNEAL_START",
-    "SMOOTH_SAMPLES",
     "STABLE_JITTER",
     "STABLE_SAMPLES",
     "Tracker",
@@ -71,13 +71,11 @@ __all__ = [
     "horizon_adam",
     "initial_spread",
     "random_search",
-    "smoothed_adam",
     "smoothed_value_and_grad",
     "stable",
 ]
 
 MAX_GRAD_NORM = 1e6
-SMOOTH_SAMPLES = 4
 """Jittered placements per start of ``smooth`` (each a smooth rollout of the budget)."""
 STABLE_FRACTION = 0.9
 ANNEAL_START = 5.0
@@ -282,18 +280,6 @@ def smoothed_value_and_grad(value_and_grad, placements, jitters):
     gmask = finite.reshape(batch, n, *([1] * (grads.ndim - 2)))
     mean_grad = np.where(gmask, grads, 0.0).sum(axis=1) / np.maximum(count, 1).reshape(batch, *([1] * (grads.ndim - 2)))
     return mean_loss, np.where(count.reshape(batch, *([1] * (grads.ndim - 2))) > 0, mean_grad, np.nan)
-
-
-def smoothed_adam(objective, tracker, placements, iters, lr, clip, sigma, rng, samples=SMOOTH_SAMPLES):
-    """Adam on the randomized smoothing of the loss (``objective.batch`` must be ``starts * samples``)."""
-    jitters = sigma * rng.standard_normal((samples, *placements.shape[1:]))
-    jitters[0] = 0.0  # the start itself is one of the samples
-
-    def smoothed(p, _):
-        losses, grads = smoothed_value_and_grad(objective.value_and_grad, p, jitters)
-        return losses, grads, len(p) * samples
-
-    return _gradient_descent(tracker, placements, iters, lr, clip, smoothed)
 
 
 def horizon_adam(objective, tracker, placements, iters, lr, clip):

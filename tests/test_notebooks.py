@@ -27,8 +27,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planning.tune_methods import SMOOTH_SAMPLES
-
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 NAMES = (
@@ -209,10 +207,9 @@ def test_target_tuning_notebook_compares_methods_from_a_failing_start(tmp_path):
     check_kernel_and_figures(cells, report)
     assert not r["failing"]["success"]  # the targets on the subgoals jam the train
     methods = r["methods"]
-    assert set(methods) == {"adam", "cem", "random", "smooth"}
-    for name, m in methods.items():  # objective rollouts (smooth: one per jittered sample) + exact judgements
-        per_start = SMOOTH_SAMPLES + 1 if name == "smooth" else 2
-        assert m["rollouts"] == per_start * m["starts"] * m["iterations"]
+    assert set(methods) == {"adam", "cem", "random"}
+    for m in methods.values():  # an objective rollout and an exact judgement per start and iterate
+        assert m["rollouts"] == 2 * m["starts"] * m["iterations"]
     # the tuned plan drawn is the one the exact laws judged again
     assert r["tuned_success"] == r["best_success"]
     # the start solved step by step is a run of the notebook's; the suite's committed runs are summarized

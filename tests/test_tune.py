@@ -118,7 +118,7 @@ def test_tune_cli_writes_a_scenario_that_evaluate_runs(tmp_path, capsys):
     assert cli.main(["evaluate", str(out), "--quiet"]) == 0
     assert cli.main(["tune", str(src), "--starts", "0", "--quiet"]) == 2
     assert "--starts must be at least 1" in capsys.readouterr().err
-    assert set(METHODS) == {"adam", "random", "cem", "hybrid", "smooth", "horizon", "gcem", "anneal"}
+    assert set(METHODS) == {"adam", "random", "cem", "hybrid", "horizon", "gcem", "anneal"}
 
 
 def test_checkpointed_gradient_of_20000_steps_at_64_starts_has_bounded_memory():

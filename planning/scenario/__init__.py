@@ -208,10 +208,9 @@ Top level (required unless a default is given):
 
 ``[tune]`` (optional): how placements are tuned.
 
-* ``method = "adam"``: ``"adam"``, ``"cem"``, ``"random"``, ``"hybrid"``, ``"smooth"`` (adam on the
-  randomized smoothing of the loss), ``"horizon"`` (adam on a growing horizon), ``"gcem"`` (CEM whose
-  elites take gradient steps) or ``"anneal"`` (adam, the soft switching annealed toward the exact one);
-  see :mod:`planning.tune_methods`.
+* ``method = "adam"``: ``"adam"``, ``"cem"``, ``"random"``, ``"hybrid"``, ``"horizon"`` (adam on a growing
+  horizon), ``"gcem"`` (CEM whose elites take gradient steps) or ``"anneal"`` (adam, the soft switching
+  annealed toward the exact one); see :mod:`planning.tune_methods`.
 * ``starts = 8``, ``iters = 20``: positive integers (sized for a first success in about a minute on 2 cores);
   ``seed = 0``: a non-negative integer.
 * ``learning_rate = 0.05``: positive; ``spread = 1.0`` (m) and ``clip = 1.0``: non-negative.

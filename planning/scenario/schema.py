@@ -58,7 +58,7 @@ SOILS = ("rigid", "plastic")  # [terrain] soil
 SOIL_PRESETS = ("dry_sand", "clay", "lunar_regolith")  # the names of mass_net.soil.SOILS (a test holds them equal)
 DRIVEN_KINDS = ("rover6", "rigid6", "tracked")  # rolling wheels or sprockets, which mass_net.drive can drive
 MESHINGS = ("direct", "dynamic")
-METHODS = ("adam", "cem", "random", "hybrid", "smooth", "horizon", "gcem", "anneal")
+METHODS = ("adam", "cem", "random", "hybrid", "horizon", "gcem", "anneal")
 PRECISIONS = ("float32", "float64")
 # Mesh suffixes trimesh reads without extras; others are asked of trimesh itself.
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
