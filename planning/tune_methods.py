@@ -76,7 +76,6 @@ __all__ = [
 ]
 
 MAX_GRAD_NORM = 1e6
-"""Jittered placements per start of ``smooth`` (each a smooth rollout of the budget)."""
 STABLE_FRACTION = 0.9
 ANNEAL_START = 5.0
 """``anneal``'s first switching width, times the scenario's (``[targets] switching_width``, 0.1 m by default)."""
