@@ -262,6 +262,19 @@ def rollout_ratio(name, lines, gradient="adam", baseline="cem"):
     }
 
 
+def parse_methods(parser, text):
+    """``--methods`` as a list, each one of :data:`METHODS` (else the parser's exit 2, naming them)."""
+    methods = [m for m in text.split(",") if m]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        parser.error(
+            f"--methods {text!r}: {'unknown ' + ', '.join(unknown) if unknown else 'none given'}; the methods are "
+            f"{', '.join(METHODS)} "
+            "(smooth was removed: the tuning suite showed it worse than adam)"
+        )
+    return methods
+
+
 def suite_main(argv):
     """``bench_tune.py suite``: run the tuning suite (or summarize a file of its run lines)."""
     import tune_suite
@@ -308,7 +321,7 @@ def suite_main(argv):
         names = args.scenarios.split(",")
         tune_suite.enable_fresh_cache()
         scenarios = tune_suite.suite_scenarios(ROOT)
-        methods = args.methods.split(",")
+        methods = parse_methods(parser, args.methods)
         spreads = (None,) if args.spread is None else tuple(float(v) for v in args.spread.split(","))
         seeds = int(args.seeds) if "," not in args.seeds else [int(v) for v in args.seeds.split(",")]
         if isinstance(seeds, int) and seeds < 1:  # "--seeds 0" is a count of none, not seed 0: say so
@@ -339,9 +352,13 @@ def main():
     parser.add_argument("--iters", type=int, default=8)
     parser.add_argument("--spread", type=float, default=0.05, help="m, of the starts and sampling methods")
     parser.add_argument("--only", choices=["corridor_train", "corridor_sbend", "first_success", "memory"])
-    parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--methods", default=",".join(DEFAULT_SIZES), help="default: the methods DEFAULT_SIZES sizes")
     args = parser.parse_args()
-    sizes = {m: list(args.starts or DEFAULT_SIZES[m]) for m in args.methods.split(",")}
+    methods = parse_methods(parser, args.methods)
+    unsized = [m for m in methods if m not in DEFAULT_SIZES and not args.starts]
+    if unsized and not all(any(item.startswith(f"{m}=") for item in args.sizes) for m in unsized):
+        parser.error(f"--methods: no default sizes for {', '.join(unsized)} here: give --starts or --sizes METHOD=N")
+    sizes = {m: list(args.starts or DEFAULT_SIZES.get(m, [])) for m in methods}
     for item in args.sizes:
         method, _, values = item.partition("=")
         if method not in sizes or not values:
@@ -352,7 +369,7 @@ def main():
         if name in ("memory", "first_success"):
             continue
         lines = []
-        for method in args.methods.split(","):
+        for method in methods:
             for starts in sizes[method]:
                 out = _in_process(_run_case, (name, method, args.seeds, starts, args.iters, args.spread))
                 rows = out["rows"]

@@ -206,3 +206,16 @@ def test_hybrid_hands_over_to_adam_after_a_third_of_the_iterations_the_budget_al
     assert calls == [(1, 4)]  # adam from the second iterate, after CEM's 4 rollouts
     # 4 + 3 x 4 rollouts spend the budget; the next iterate is judged (2 more) and the run stops there
     assert res.rollouts == 18 and res.iters == 5
+
+
+def test_the_suite_refuses_an_unknown_method_with_exit_2_and_names_the_methods():
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_tune.py"), "suite", "--methods", "adam,smooth"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2, out.stderr
+    assert "unknown smooth" in out.stderr and "the methods are adam, cem" in out.stderr
