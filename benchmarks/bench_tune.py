@@ -355,15 +355,15 @@ def main():
     parser.add_argument("--methods", default=",".join(DEFAULT_SIZES), help="default: the methods DEFAULT_SIZES sizes")
     args = parser.parse_args()
     methods = parse_methods(parser, args.methods)
-    unsized = [m for m in methods if m not in DEFAULT_SIZES and not args.starts]
-    if unsized and not all(any(item.startswith(f"{m}=") for item in args.sizes) for m in unsized):
-        parser.error(f"--methods: no default sizes for {', '.join(unsized)} here: give --starts or --sizes METHOD=N")
     sizes = {m: list(args.starts or DEFAULT_SIZES.get(m, [])) for m in methods}
     for item in args.sizes:
         method, _, values = item.partition("=")
         if method not in sizes or not values:
             parser.error(f"--sizes {item!r}: expected METHOD=N,N with METHOD one of {', '.join(sizes)}")
         sizes[method] = [int(v) for v in values.split(",")]
+    unsized = [m for m in methods if not sizes[m]]
+    if unsized:
+        parser.error(f"--methods: no default sizes for {', '.join(unsized)} here: give --starts or --sizes METHOD=N")
     names = ["corridor_train", "corridor_sbend"] if args.only in (None,) else [args.only]
     for name in names:
         if name in ("memory", "first_success"):

@@ -35,7 +35,10 @@ def _without_targets(params):
 
 
 def settling_program(world, drag: float, steps: int):
-    """The compiled settling of ``world``: ``(params, x0) -> (positions, diverged)``, no target, ``drag`` N*s/m.
+    """The compiled settling of ``world`` and its arguments: ``program(*args) -> (positions, diverged)``.
+
+    No target acts, and the medium drag is ``drag`` N*s/m; ``args`` are ``(params, x0)``, the world's numbers
+    and its unsettled start.
 
     ``params`` are :meth:`~planning.world.World.parameters` without the
     targets' (arguments, not constants), so worlds of one structure whose
@@ -46,14 +49,15 @@ def settling_program(world, drag: float, steps: int):
     shapes and dtypes, which the text alone does not hold (an argument the
     program does not read is left out of it).
     """
-    targets = world.parameters().targets  # constants the program does not read (no target while settling)
+    params = world.parameters()
+    targets = params.targets  # constants the program does not read (no target while settling)
 
     def settle(params, x0):
         settler = world.bind(dataclasses.replace(params, targets=targets)).integ.with_drag(drag)
         final, _ = integrate.rollout(settler, settler.init(x0), params.network, steps, check_stability=False)
         return final.position, final.diverged
 
-    args = (_without_targets(world.parameters()), jnp.asarray(world.start, world.dtype))
+    args = (_without_targets(params), jnp.asarray(world.start, world.dtype))
     lowered = jax.jit(settle).lower(*args)
     leaves, tree = jax.tree_util.tree_flatten(args)
     key = (cache.program_digest(lowered.as_text()), tree, tuple((a.shape, str(a.dtype)) for a in leaves))
@@ -61,7 +65,7 @@ def settling_program(world, drag: float, steps: int):
     if program is None:
         program = lowered.compile()
         _SETTLERS.put(key, program)
-    return program
+    return program, args
 
 
 def settled_start(world) -> np.ndarray:
@@ -76,8 +80,8 @@ def settled_start(world) -> np.ndarray:
     m_min = float(np.min(np.asarray(net.params.mass)[~net.topology.fixed]))
     drag = max(sim.drag, m_min / (4.0 * sim.dt))
     steps = max(1, int(round(sim.settle / sim.dt)))
-    program = settling_program(world, drag, steps)
-    position, diverged = program(_without_targets(world.parameters()), jnp.asarray(world.start, world.dtype))
+    program, args = settling_program(world, drag, steps)
+    position, diverged = program(*args)
     x = np.asarray(position, np.float64)
     if bool(diverged) or not np.all(np.isfinite(x)):
         raise WorldError("sim.settle", "the vehicle diverged while settling onto the terrain")
